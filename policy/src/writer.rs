@@ -7,6 +7,7 @@ use std::path::Path;
 use prost::Message;
 use tract_onnx::pb;
 
+use crate::arch::ops::Weights;
 use crate::contract::{Kind, Size, TaskGraph, CONTRACT_VERSION};
 
 /// The ONNX operator set the written files declare.
@@ -80,6 +81,8 @@ pub struct GraphBuilder {
     outputs: Vec<pb::ValueInfoProto>,
     next: usize,
     pub rng: InitRng,
+    /// Where the parameters come from (random from `rng`, or trained values).
+    pub weights: Weights,
 }
 
 fn value_info(name: &str, dims: &[Dim]) -> pb::ValueInfoProto {
@@ -146,6 +149,15 @@ impl GraphBuilder {
             outputs: Vec::new(),
             next: 0,
             rng: InitRng::new(seed),
+            weights: Weights::Random,
+        }
+    }
+
+    /// A builder whose parameters are `weights`, in creation order (a trained network).
+    pub fn with_weights(weights: Vec<Vec<f32>>) -> Self {
+        GraphBuilder {
+            weights: Weights::Given(weights.into_iter()),
+            ..GraphBuilder::new(0)
         }
     }
 
@@ -277,24 +289,6 @@ impl GraphBuilder {
     }
     pub fn log_softmax_last(&mut self, a: &str) -> String {
         self.op("LogSoftmax", &[a], vec![attr_int("axis", -1)])
-    }
-
-    /// `x @ W (+ b)` with W [fan_in, fan_out] drawn uniform in +-1/sqrt(fan_in) (PyTorch's
-    /// default for a linear layer), b likewise.
-    pub fn linear(&mut self, x: &str, fan_in: usize, fan_out: usize, bias: bool) -> String {
-        let bound = 1.0 / (fan_in as f32).sqrt();
-        let w: Vec<f32> = (0..fan_in * fan_out)
-            .map(|_| self.rng.uniform(bound))
-            .collect();
-        let w = self.tensor("w", &[fan_in, fan_out], w);
-        let y = self.matmul(x, &w);
-        if bias {
-            let b: Vec<f32> = (0..fan_out).map(|_| self.rng.uniform(bound)).collect();
-            let b = self.tensor("b", &[fan_out], b);
-            self.add(&y, &b)
-        } else {
-            y
-        }
     }
 
     /// The finished model, with the contract's metadata.

@@ -8,6 +8,7 @@
 pub mod blocks;
 pub mod expert;
 pub mod nets;
+pub mod ops;
 
 use serde::{Deserialize, Serialize};
 use tract_onnx::pb;
@@ -109,8 +110,15 @@ pub struct ArchSpec {
     pub seed: u64,
 }
 
+/// The ONNX model of an architecture with trained weights (in creation order, as the trainer
+/// holds them).
+pub fn build_trained(spec: &ArchSpec, weights: Vec<Vec<f32>>) -> Result<pb::ModelProto, String> {
+    spec.hyper.validate()?;
+    nets::build_with(spec, weights)
+}
+
 /// The ONNX model of an architecture with random weights.
 pub fn build(spec: &ArchSpec) -> Result<pb::ModelProto, String> {
     spec.hyper.validate()?;
-    Ok(nets::build(spec))
+    nets::build(spec)
 }

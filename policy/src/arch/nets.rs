@@ -1,16 +1,17 @@
 //! The three learned architectures as graphs over the contract's inputs.
 
 use super::blocks::{compat, gcaps, mask_bias3, mask_bias4, masked_mean, mha, mlp};
+use super::ops::Ops;
 use super::{Arch, ArchSpec};
 use crate::contract::{Kind, ROBOT_FEATURES, TASK_FEATURES};
 use crate::writer::{size_dim, Dim, GraphBuilder, Meta};
 use tract_onnx::pb;
 
-/// The model of `spec`, weights random from its seed.
-pub fn build(spec: &ArchSpec) -> pb::ModelProto {
+/// The architecture of `spec` over the contract's inputs, written once for every backend:
+/// declares the inputs, computes, declares the outputs; returns the policy kind.
+pub fn forward<O: Ops>(b: &mut O, spec: &ArchSpec) -> Result<Kind, O::Error> {
     let hp = &spec.hyper;
     let h = hp.hidden;
-    let mut b = GraphBuilder::new(spec.seed);
     let one = Dim::Fixed(1);
     let t = size_dim(spec.tasks, "T", 0);
     let t1 = size_dim(spec.tasks, "T", 1);
@@ -18,66 +19,83 @@ pub fn build(spec: &ArchSpec) -> pb::ModelProto {
     let tf = b.input(
         "task_features",
         &[one.clone(), t.clone(), Dim::Fixed(TASK_FEATURES as i64)],
-    );
-    let tm = b.input("task_mask", &[one.clone(), t.clone()]);
+    )?;
+    let tm = b.input("task_mask", &[one.clone(), t.clone()])?;
     let rf = b.input(
         "robot_features",
         &[one.clone(), r.clone(), Dim::Fixed(ROBOT_FEATURES as i64)],
-    );
-    let rm = b.input("robot_mask", &[one.clone(), r.clone()]);
+    )?;
+    let rm = b.input("robot_mask", &[one.clone(), r.clone()])?;
     let kind = match spec.arch {
         Arch::BigCam => {
-            let tg = b.input("task_graph", &[one.clone(), t.clone(), t.clone()]);
-            let rg = b.input("robot_graph", &[one.clone(), r.clone(), r.clone()]);
-            let et = gcaps(&mut b, &tf, TASK_FEATURES, &tg, &tm, hp);
-            let er = gcaps(&mut b, &rf, ROBOT_FEATURES, &rg, &rm, hp);
+            let tg = b.input("task_graph", &[one.clone(), t.clone(), t.clone()])?;
+            let rg = b.input("robot_graph", &[one.clone(), r.clone(), r.clone()])?;
+            let et = gcaps(b, &tf, TASK_FEATURES, &tg, &tm, hp)?;
+            let er = gcaps(b, &rf, ROBOT_FEATURES, &rg, &rm, hp)?;
             // Robot queries see the task graph's summary.
-            let gt = masked_mean(&mut b, &et, &tm);
-            let gt = b.linear(&gt, h, h, false);
-            let q = b.add(&er, &gt);
-            let bias = mask_bias4(&mut b, &tm);
+            let gt = masked_mean(b, &et, &tm)?;
+            let gt = b.linear(&gt, h, h, false)?;
+            let q = b.add(&er, &gt)?;
+            let bias = mask_bias4(b, &tm)?;
             let dims = [one.clone(), r.clone(), t.clone()];
             for name in ["weight_mean", "weight_std"] {
-                let g = mha(&mut b, &q, &et, Some(&bias), hp);
-                let l = compat(&mut b, &g, &et, hp);
-                let sp = b.unary("Softplus", &l);
-                let w = b.add_scalar(&sp, 1e-6);
-                b.output(&w, name, &dims);
+                let g = mha(b, &q, &et, Some(&bias), hp)?;
+                let l = compat(b, &g, &et, hp)?;
+                let sp = b.softplus(&l)?;
+                let w = b.add_scalar(&sp, 1e-6)?;
+                b.output(&w, name, &dims)?;
             }
             Kind::Incentive
         }
         Arch::CapAm | Arch::Mlp => {
             let et = if spec.arch == Arch::CapAm {
-                let tg = b.input("task_graph", &[one.clone(), t.clone(), t.clone()]);
-                gcaps(&mut b, &tf, TASK_FEATURES, &tg, &tm, hp)
+                let tg = b.input("task_graph", &[one.clone(), t.clone(), t.clone()])?;
+                gcaps(b, &tf, TASK_FEATURES, &tg, &tm, hp)?
             } else {
-                mlp(&mut b, &tf, TASK_FEATURES, hp)
+                mlp(b, &tf, TASK_FEATURES, hp)?
             };
-            let depot = b.input("depot", &[one.clone(), Dim::Fixed(2)]);
-            let am = b.input("action_mask", &[one.clone(), t1.clone()]);
-            let d3 = b.unsqueeze(&depot, &[1]);
-            let de = b.linear(&d3, 2, h, true);
-            let nodes = b.concat(&[&de, &et], 1); // [1, T + 1, h]
-                                                  // Context: the task graph's summary, the deciding robot and the sum of robots.
-            let g = masked_mean(&mut b, &et, &tm);
-            let r0 = b.slice(&rf, 1, 0, 1);
-            let rm3 = b.unsqueeze(&rm, &[2]);
-            let rfm = b.mul(&rf, &rm3);
-            let rs = b.reduce_sum(&rfm, &[1]);
-            let rc = b.concat(&[&r0, &rs], -1);
-            let rc = b.linear(&rc, 2 * ROBOT_FEATURES, h, true);
-            let ctx = b.add(&g, &rc);
-            let bias4 = mask_bias4(&mut b, &am);
-            let glimpse = mha(&mut b, &ctx, &nodes, Some(&bias4), hp);
-            let logits = compat(&mut b, &glimpse, &nodes, hp);
-            let bias3 = mask_bias3(&mut b, &am);
-            let logits = b.add(&logits, &bias3);
-            let lp = b.log_softmax_last(&logits);
-            let scores = b.reshape(&lp, &[1, -1]);
-            b.output(&scores, "scores", &[one, t1]);
+            let depot = b.input("depot", &[one.clone(), Dim::Fixed(2)])?;
+            let am = b.input("action_mask", &[one.clone(), t1.clone()])?;
+            let d3 = b.unsqueeze(&depot, &[1])?;
+            let de = b.linear(&d3, 2, h, true)?;
+            let nodes = b.concat(&[&de, &et], 1)?; // [B, T + 1, h]
+                                                   // Context: the task graph's summary, the deciding robot and the sum of robots.
+            let g = masked_mean(b, &et, &tm)?;
+            let r0 = b.slice(&rf, 1, 0, 1)?;
+            let rm3 = b.unsqueeze(&rm, &[2])?;
+            let rfm = b.mul(&rf, &rm3)?;
+            let rs = b.reduce_sum(&rfm, &[1], true)?;
+            let rc = b.concat(&[&r0, &rs], -1)?;
+            let rc = b.linear(&rc, 2 * ROBOT_FEATURES, h, true)?;
+            let ctx = b.add(&g, &rc)?;
+            let bias4 = mask_bias4(b, &am)?;
+            let glimpse = mha(b, &ctx, &nodes, Some(&bias4), hp)?;
+            let logits = compat(b, &glimpse, &nodes, hp)?;
+            let bias3 = mask_bias3(b, &am)?;
+            let logits = b.add(&logits, &bias3)?;
+            let lp = b.log_softmax_last(&logits)?;
+            let scores = b.reshape(&lp, &[0, -1])?;
+            b.output(&scores, "scores", &[one, t1])?;
             Kind::Direct
         }
     };
+    Ok(kind)
+}
+
+/// The model of `spec`, weights random from its seed.
+pub fn build(spec: &ArchSpec) -> Result<pb::ModelProto, String> {
+    build_on(GraphBuilder::new(spec.seed), spec)
+}
+
+/// The model of `spec` with the given (trained) parameters, in creation order.
+pub fn build_with(spec: &ArchSpec, weights: Vec<Vec<f32>>) -> Result<pb::ModelProto, String> {
+    build_on(GraphBuilder::with_weights(weights), spec)
+}
+
+fn build_on(mut b: GraphBuilder, spec: &ArchSpec) -> Result<pb::ModelProto, String> {
+    let hp = &spec.hyper;
+    let kind = forward(&mut b, spec)?;
+    b.weights.finish()?;
     let name = format!("{}-untrained-seed{}", spec.arch.name(), spec.seed);
     let meta = Meta {
         kind,
@@ -96,5 +114,5 @@ pub fn build(spec: &ArchSpec) -> pb::ModelProto {
             ("mrta.hyper".into(), hp.to_json()),
         ],
     };
-    b.finish(spec.arch.name(), &meta)
+    Ok(b.finish(spec.arch.name(), &meta))
 }
