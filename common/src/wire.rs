@@ -12,7 +12,7 @@ use crate::delta::Delta;
 use crate::world::{Action, Event};
 
 /// The version this build speaks; first in every message.
-pub const WIRE_VERSION: u16 = 2;
+pub const WIRE_VERSION: u16 = 3;
 
 /// Measurements a robot-node reports when the run ends. Wall-clock figures, kept out of the
 /// decision log.
@@ -64,8 +64,15 @@ pub enum Msg {
     },
     /// World to every robot: the run is over; `error` says why when it failed.
     Stop { error: Option<String> },
-    /// A robot to the world after `Stop`, right before it leaves.
-    Bye { robot: u32, stats: NodeStats },
+    /// A robot to the world after `Stop`, right before it leaves: the name of the policy it ran
+    /// and how many of its decisions fell back to the expert rule (both go into the result
+    /// file, so the world needs no policy of its own), and its measurements.
+    Bye {
+        robot: u32,
+        policy: String,
+        fallbacks: u64,
+        stats: NodeStats,
+    },
     /// World to every robot at once (the broadcast key): a `Call` for each robot in `peers`,
     /// with `pushes[n]` for `peers[n]`; the others ignore it. Used when most robots are called.
     CallAll {
@@ -224,6 +231,8 @@ mod tests {
             },
             Msg::Bye {
                 robot: 4,
+                policy: "expert".into(),
+                fallbacks: 2,
                 stats: NodeStats {
                     messages: 1,
                     bytes: 2,
@@ -261,14 +270,14 @@ mod tests {
     fn golden_bytes() {
         let hex = |m: &Msg| -> String { encode(m).iter().map(|b| format!("{b:02x}")).collect() };
         let s = samples();
-        // Version 2 (LE u16), variant 1 (Call), index 7, robot 3, 12.5 as LE f64, pushes 4.
-        assert_eq!(hex(&s[0]), "0200010703000000000000294004");
+        // Version 3 (LE u16), variant 1 (Call), index 7, robot 3, 12.5 as LE f64, pushes 4.
+        assert_eq!(hex(&s[0]), "0300010703000000000000294004");
         // Variant 0 (Event): index 300 (varint ac 02), time 1.0, robot 2, Some(task 4,
         // delivered 2, remaining 0), wait_until None, peers [0, 5], ask [5],
         // pushes 1.
         assert_eq!(
             hex(&s[1]),
-            "020000ac02000000000000f03f020104020000020005010501"
+            "030000ac02000000000000f03f020104020000020005010501"
         );
         // Variant 2 (Reply): index 1, from 1, one robot record (robot 0: Some(Task(2)),
         // departure 0, arrival 2, dest (0.5, -1), range 4, payload 6, not retired, stamp
@@ -276,19 +285,29 @@ mod tests {
         assert_eq!(
             hex(&s[2]),
             concat!(
-                "0200020101010001010200000000000000000000000000000040000000000000e03f0000",
+                "0300020101010001010200000000000000000000000000000040000000000000e03f0000",
                 "00000000f0bf00000000000010400600000000000000000001010903000000000000d03f",
                 "000000000000d03f04",
             )
         );
-        assert_eq!(hex(&s[3]), "02000308000000");
-        assert_eq!(hex(&s[4]), "0200040901020000000000000840");
-        assert_eq!(hex(&s[5]), "0200040a010011");
-        assert_eq!(hex(&s[6]), "020005010178");
-        assert_eq!(hex(&s[7]), "0200060401020301000000000000e03fac02");
+        assert_eq!(hex(&s[3]), "03000308000000");
+        assert_eq!(hex(&s[4]), "0300040901020000000000000840");
+        assert_eq!(hex(&s[5]), "0300040a010011");
+        assert_eq!(hex(&s[6]), "030005010178");
+        // Variant 6 (Bye): robot 4, policy "expert" (length 6, then UTF-8), fallbacks 2, stats
+        // (messages 1, bytes 2, decisions 3, one time 0.5, RSS 300).
+        assert_eq!(
+            hex(&s[7]),
+            concat!(
+                "03000604",
+                "06657870657274",
+                "02",
+                "01020301000000000000e03fac02"
+            )
+        );
         // Variant 7 (CallAll): index 5, robot 1, 0.5, peers [0, 2], pushes [3, 0].
-        assert_eq!(hex(&s[8]), "0200070501000000000000e03f020002020300");
-        assert_eq!(hex(&s[9]), "02000805010200020000");
+        assert_eq!(hex(&s[8]), "0300070501000000000000e03f020002020300");
+        assert_eq!(hex(&s[9]), "03000805010200020000");
     }
 
     #[test]
@@ -309,7 +328,7 @@ mod tests {
         assert_eq!(decode(&bytes), Err(WireError::Trailing(1)));
         assert_eq!(decode(&[1]), Err(WireError::Short(1)));
         assert_eq!(decode(&[]), Err(WireError::Short(0)));
-        assert!(matches!(decode(&[2, 0, 99]), Err(WireError::Body(_))));
+        assert!(matches!(decode(&[3, 0, 99]), Err(WireError::Body(_))));
     }
 
     /// Garbage never panics: random bytes, and every truncation and single-byte corruption of
@@ -338,7 +357,7 @@ mod tests {
             }
         }
         // A huge announced length must not allocate it.
-        let bytes = [2, 0, 2, 1, 1, 0xff, 0xff, 0xff, 0xff, 0x0f];
+        let bytes = [3, 0, 2, 1, 1, 0xff, 0xff, 0xff, 0xff, 0x0f];
         assert!(decode(&bytes).is_err());
     }
 }

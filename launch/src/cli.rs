@@ -132,8 +132,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Policy: `expert` (BiG-MRTA), `feas-rnd` (random feasible task), an ONNX policy file
-    /// (`FILE.onnx`, see POLICY.md; local engine), or a per-robot config (`FILE.json`, see
-    /// docs/policy.md).
+    /// (`FILE.onnx`, see POLICY.md), or a per-robot config (`FILE.json`, see docs/policy.md).
     #[arg(long, default_value = "expert")]
     pub policy: String,
     /// ONNX policies: draw from the policy (LogNormal weights, or softmax over scores) instead
@@ -156,6 +155,30 @@ pub struct RunArgs {
     /// Print no summary.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Swarm: zenoh configuration file (JSON5) for every child process, the base of each
+    /// session's config (see docs/swarm.md); the mode (router for world-sim, client for the
+    /// robots) applies unless the file sets one.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Swarm: an extra endpoint for the world-sim's router to listen on (repeatable), besides
+    /// the loopback one its robots use, e.g. `tcp/0.0.0.0:7447`.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Swarm: an endpoint for the world-sim's router to connect to (repeatable), e.g. another
+    /// zenoh router.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+}
+
+impl RunArgs {
+    /// The zenoh flags, as the shared struct the swarm's processes take.
+    pub fn zenoh(&self) -> mrta_robot_node::net::ZenohArgs {
+        mrta_robot_node::net::ZenohArgs {
+            connect: self.connect.clone(),
+            listen: self.listen.clone(),
+            zenoh_config: self.zenoh_config.clone(),
+        }
+    }
 }
 
 #[derive(Debug, Args)]

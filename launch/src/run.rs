@@ -155,12 +155,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
         .with_context(|| format!("--policy {}", args.policy))?;
     spec.check_robots(scenario.robots.count)
         .with_context(|| format!("--policy {}", args.policy))?;
-    if args.engine == Engine::Swarm && !spec.files().is_empty() {
-        anyhow::bail!(
-            "--policy {}: the swarm engine runs the built-in policies (expert, feas-rnd) only so \
-             far; run ONNX policies with --engine local",
-            args.policy
-        );
+    let zenoh = args.zenoh();
+    if args.engine == Engine::Local && !zenoh.to_args().is_empty() {
+        anyhow::bail!("--zenoh-config, --listen and --connect apply to --engine swarm only");
     }
     let (result, mut times) = match args.engine {
         Engine::Local => run_local_with(
@@ -172,9 +169,19 @@ pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
         Engine::Swarm => {
             let opts = crate::swarm::SwarmOptions {
                 progress: !args.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+                sampling,
+                zenoh,
                 ..Default::default()
             };
             let run = crate::swarm::run_swarm(&scenario, &args.policy, args.seed, &opts)?;
+            // Every robot-node loaded the same value: its report must name what this process
+            // loaded (a robot that read another file would show another SHA-256).
+            for (k, name) in run.result.produced_by.policies.iter().enumerate() {
+                let want = spec.policy_name(k as u32);
+                if *name != want {
+                    anyhow::bail!("robot-node {k} ran policy {name:?}, expected {want:?}");
+                }
+            }
             let times = run.decision_seconds();
             (run.result, times)
         }

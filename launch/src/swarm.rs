@@ -9,10 +9,12 @@ use std::path::{Path, PathBuf};
 use std::process::{ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use anyhow::{anyhow, bail, Context};
+use anyhow::{anyhow, Context};
 use mrta_common::decision::BuiltinPolicy;
 use mrta_common::result::{Provenance, RunResult};
 use mrta_common::Scenario;
+use mrta_policy::Sampling;
+use mrta_robot_node::net::{Role, ZenohArgs};
 use mrta_world_sim::SwarmStats;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
@@ -38,6 +40,11 @@ pub struct SwarmOptions {
     pub progress: bool,
     /// Failure drill for tests: SIGKILL robot `.0` once the world reports `.1` events done.
     pub kill_robot_at: Option<(u32, u64)>,
+    /// ONNX policies: greedy or drawn (`--sample`, `--epsilon`), passed to every robot-node.
+    pub sampling: Sampling,
+    /// The user's zenoh flags: `--zenoh-config` goes to every child; `--listen` and `--connect`
+    /// to the world-sim, in addition to the loopback endpoint its robots connect to.
+    pub zenoh: ZenohArgs,
 }
 
 impl Default for SwarmOptions {
@@ -50,6 +57,8 @@ impl Default for SwarmOptions {
             startup_timeout: 120.0,
             progress: false,
             kill_robot_at: None,
+            sampling: Sampling::default(),
+            zenoh: ZenohArgs::default(),
         }
     }
 }
@@ -108,16 +117,19 @@ impl Drop for TempDir {
     }
 }
 
-/// Runs one episode on the swarm engine.
+/// Runs one episode on the swarm engine. `policy` is a `--policy` value (a built-in name, an
+/// ONNX file, a per-robot config); each robot-node loads it and refuses a bad one before the
+/// run starts (`mrta run` checks it here first). The result names the policy each robot
+/// reported running, and the sum of their fallbacks.
 pub fn run_swarm(
     scenario: &Scenario,
     policy: &str,
     seed: u64,
     opts: &SwarmOptions,
 ) -> anyhow::Result<SwarmRun> {
-    let Some(builtin) = BuiltinPolicy::parse(policy) else {
-        bail!("--policy: unknown policy {policy:?}; known: expert, feas-rnd");
-    };
+    // A zenoh config file that does not parse is refused before any process starts.
+    opts.zenoh.config(Role::Router)?;
+    opts.zenoh.config(Role::Client)?;
     let program = match &opts.program {
         Some(p) => p.clone(),
         None => std::env::current_exe().context("cannot find this executable")?,
@@ -154,9 +166,8 @@ pub fn run_swarm(
     result.produced_by = Provenance {
         producer: format!("mrta {}", env!("CARGO_PKG_VERSION")),
         engine: "swarm".to_string(),
-        policies: (0..scenario.robots.count)
-            .map(|k| builtin.instantiate(seed, k).name().to_string())
-            .collect(),
+        // What the robots reported in their Byes (the world-sim loads no policy).
+        policies: std::mem::take(&mut result.produced_by.policies),
         seed,
         scenario_sha256: sha256_hex(scenario_json.as_bytes()),
         comm_range: scenario.comm_range,
@@ -198,10 +209,11 @@ fn describe(status: &std::io::Result<ExitStatus>) -> String {
 
 impl Launch {
     fn common_args(&self, cmd: &mut Command) {
+        if let Some(file) = &self.opts.zenoh.zenoh_config {
+            cmd.arg("--zenoh-config").arg(file);
+        }
         cmd.arg("--scenario")
             .arg(&self.scenario)
-            .arg("--policy")
-            .arg(&self.policy)
             .arg("--seed")
             .arg(self.seed.to_string())
             .arg("--run-id")
@@ -218,6 +230,12 @@ impl Launch {
         let mut cmd = Command::new(&self.program);
         cmd.arg("robot-node").arg("--robot").arg(k.to_string());
         self.common_args(&mut cmd);
+        cmd.arg("--policy").arg(&self.policy);
+        if self.opts.sampling.sample {
+            cmd.arg("--sample");
+        }
+        cmd.arg("--epsilon")
+            .arg(self.opts.sampling.epsilon.to_string());
         // zenoh's threads in a robot (see the constant), unless the user set ZENOH_RUNTIME.
         if std::env::var_os("ZENOH_RUNTIME").is_none() {
             cmd.env("ZENOH_RUNTIME", mrta_robot_node::net::ROBOT_ZENOH_RUNTIME);
@@ -236,6 +254,12 @@ impl Launch {
         let mut cmd = Command::new(&self.program);
         cmd.arg("world-sim");
         self.common_args(&mut cmd);
+        for e in &self.opts.zenoh.listen {
+            cmd.arg("--listen").arg(e);
+        }
+        for e in &self.opts.zenoh.connect {
+            cmd.arg("--connect").arg(e);
+        }
         cmd.arg("--listen")
             .arg(&self.endpoint)
             .arg("--startup-timeout")

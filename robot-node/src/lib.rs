@@ -13,7 +13,6 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::{bail, Context};
-use mrta_common::decision::BuiltinPolicy;
 use mrta_common::env::Env;
 use mrta_common::robot::RobotBrain;
 use mrta_common::wire::{self, Msg};
@@ -33,9 +32,18 @@ pub struct Args {
     /// Scenario file (JSON, SPEC 1): the same file the world-sim reads.
     #[arg(long)]
     pub scenario: PathBuf,
-    /// Policy: `expert` (BiG-MRTA) or `feas-rnd`.
+    /// Policy: `expert` (BiG-MRTA), `feas-rnd`, an ONNX policy file (`FILE.onnx`, see
+    /// POLICY.md) or a per-robot config (`FILE.json`, see docs/policy.md). A file is loaded and
+    /// checked once, before this robot says it is ready.
     #[arg(long, default_value = "expert")]
     pub policy: String,
+    /// ONNX policies: draw from the policy instead of taking the mean / argmax, with this
+    /// robot's seeded generator (as `mrta run --sample`).
+    #[arg(long)]
+    pub sample: bool,
+    /// With --sample: the probability per decision of drawing rather than acting greedily.
+    #[arg(long, default_value_t = 1.0)]
+    pub epsilon: f64,
     /// Seed of the run: seeds this robot's own generator.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -92,19 +100,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             env.robots
         );
     }
-    let Some(policy) = BuiltinPolicy::parse(&args.policy) else {
-        bail!(
-            "--policy: unknown policy {:?}; known: expert, feas-rnd",
-            args.policy
-        );
+    // Loaded (and a bad file refused) before any session opens: the world never sees this
+    // robot ready with a policy it cannot run. The message is the local engine's.
+    let sampling = mrta_policy::Sampling {
+        sample: args.sample,
+        epsilon: args.epsilon,
     };
+    let spec = mrta_policy::PolicySpec::parse(&args.policy, sampling)
+        .with_context(|| format!("--policy {}", args.policy))?;
+    spec.check_robots(env.robots)
+        .with_context(|| format!("--policy {}", args.policy))?;
     let keys = Keys::new(&args.run_id)?;
     let timeout = seconds("--timeout", args.timeout)?;
     let config = args.zenoh.config(Role::Client)?;
     if args.lifeline {
         exit_on_lifeline(args.robot);
     }
-    let brain = RobotBrain::new(&env, args.robot, policy.instantiate(args.seed, args.robot));
+    let brain = RobotBrain::new(&env, args.robot, spec.instantiate(args.seed, args.robot));
     let node = Node::new(env, brain);
     net::runtime()?.block_on(serve(node, keys, config, timeout))
 }
@@ -198,7 +210,13 @@ fn on_message(
             stats.messages = s.messages;
             stats.bytes = s.bytes;
             stats.max_rss_kib = net::max_rss_kib();
-            let bye = Msg::Bye { robot: me, stats };
+            let brain = s.node.brain();
+            let bye = Msg::Bye {
+                robot: me,
+                policy: brain.policy_name().to_string(),
+                fallbacks: brain.policy_fallbacks(),
+                stats,
+            };
             if let Err(e) = net::send(&links.session, &links.world, &bye) {
                 warn!(robot = me, "{e:#}");
             }

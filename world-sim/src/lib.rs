@@ -13,8 +13,7 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use anyhow::{anyhow, bail, Context};
-use mrta_common::decision::BuiltinPolicy;
+use anyhow::{anyhow, Context};
 use mrta_common::env::Env;
 use mrta_common::result::Provenance;
 use mrta_common::wire::{self, Msg, NodeStats};
@@ -32,9 +31,6 @@ pub struct Args {
     /// Scenario file (JSON, SPEC 1): the same file every robot-node reads.
     #[arg(long)]
     pub scenario: PathBuf,
-    /// Policy the robots run (recorded in the result; each robot-node is told it too).
-    #[arg(long, default_value = "expert")]
-    pub policy: String,
     /// Seed of the run (recorded in the result).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -115,6 +111,15 @@ impl SwarmStats {
     }
 }
 
+/// What a robot said about itself when it left (its Bye): what the result file needs from it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RobotReport {
+    /// The name of the policy it ran (`expert`, `onnx:NAME sha256:..`, ...).
+    pub policy: String,
+    /// Its decisions that fell back to the expert rule.
+    pub fallbacks: u64,
+}
+
 /// Status lines on standard output, for the launcher: `listening`, `ready`,
 /// `progress <events> <simulated time>`, `error <message>`.
 pub struct Status(pub bool);
@@ -141,12 +146,6 @@ fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let scenario = mrta_robot_node::read_scenario(&args.scenario)?;
     let env = Env::new(&scenario);
-    let Some(policy) = BuiltinPolicy::parse(&args.policy) else {
-        bail!(
-            "--policy: unknown policy {:?}; known: expert, feas-rnd",
-            args.policy
-        );
-    };
     let keys = Keys::new(&args.run_id)?;
     let timeout = mrta_robot_node::seconds("--timeout", args.timeout)?;
     let startup = mrta_robot_node::seconds("--startup-timeout", args.startup_timeout)?;
@@ -158,7 +157,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let referee = Referee::new(env.clone());
     let outcome =
         net::runtime()?.block_on(serve(referee, &keys, config, timeout, startup, &status));
-    let (referee, stats) = match outcome {
+    let (referee, stats, reports) = match outcome {
         Ok(v) => v,
         Err(e) => {
             status.say(format_args!(
@@ -171,14 +170,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let produced_by = Provenance {
         producer: format!("mrta-world-sim {}", env!("CARGO_PKG_VERSION")),
         engine: "swarm".to_string(),
-        policies: (0..env.robots)
-            .map(|k| policy.instantiate(args.seed, k).name().to_string())
-            .collect(),
+        policies: reports.iter().map(|b| b.policy.clone()).collect(),
         seed: args.seed,
         scenario_sha256: String::new(),
         comm_range: scenario.comm_range,
     };
-    let result = referee.into_episode().result(produced_by).to_json();
+    let mut result = referee.into_episode().result(produced_by);
+    result.fallbacks = reports.iter().map(|b| b.fallbacks).sum();
+    let result = result.to_json();
     match &args.out {
         Some(path) => write_file(path, &result)?,
         None => print!("{result}"),
@@ -219,6 +218,7 @@ struct Shared {
     /// After the episode: robots that said Bye or left.
     settled: Vec<bool>,
     stats: SwarmStats,
+    reports: Vec<Option<RobotReport>>,
     out: Vec<Out>,
     opened: Instant,
     started: Option<Instant>,
@@ -371,8 +371,17 @@ impl Links {
                 }
                 Err(e) => warn!("world-sim {e}"),
             },
-            (Phase::Stopping, Msg::Bye { robot, stats }) if (robot as usize) < s.alive.len() => {
+            (
+                Phase::Stopping,
+                Msg::Bye {
+                    robot,
+                    policy,
+                    fallbacks,
+                    stats,
+                },
+            ) if (robot as usize) < s.alive.len() => {
                 s.stats.robots[robot as usize] = Some(stats);
+                s.reports[robot as usize] = Some(RobotReport { policy, fallbacks });
                 self.settle(s, robot);
             }
             (phase, other) => warn!(
@@ -385,7 +394,7 @@ impl Links {
 }
 
 /// The world over zenoh: waits for every robot, runs the episode, says Stop and collects each
-/// robot's measurements. The work happens in the subscription callbacks (a choice arrives, the
+/// robot's report (policy name, fallbacks: a run without every report fails) and measurements. The work happens in the subscription callbacks (a choice arrives, the
 /// next event goes out, on zenoh's receiving thread); this task only watches: no robot within
 /// `startup`, or no choice for a whole `timeout`, fails the run with what did not arrive.
 pub async fn serve(
@@ -395,7 +404,7 @@ pub async fn serve(
     timeout: Duration,
     startup: Duration,
     status: &Status,
-) -> anyhow::Result<(Referee, SwarmStats)> {
+) -> anyhow::Result<(Referee, SwarmStats, Vec<RobotReport>)> {
     let m = referee.env().robots;
     let opened = Instant::now();
     let net = Net::open(config, timeout).await?;
@@ -419,6 +428,7 @@ pub async fn serve(
             robots: vec![None; m as usize],
             ..SwarmStats::default()
         },
+        reports: vec![None; m as usize],
         out: Vec::new(),
         opened,
         started: None,
@@ -497,7 +507,7 @@ pub async fn serve(
             }
         }
     }
-    // The robots' measurements, bounded.
+    // The robots' reports and measurements, bounded.
     if outcome.is_ok() {
         let settled = tokio::time::timeout(timeout, async {
             loop {
@@ -509,7 +519,7 @@ pub async fn serve(
         })
         .await;
         if settled.is_err() {
-            warn!("not every robot reported its measurements within {timeout:?}");
+            warn!("not every robot said Bye within {timeout:?}");
         }
     }
     net.close(timeout).await;
@@ -517,9 +527,25 @@ pub async fn serve(
     let mut s = shared
         .lock()
         .map_err(|_| anyhow!("a world-sim callback panicked"))?;
+    let missing: Vec<String> = (0..m as usize)
+        .filter(|&k| s.reports[k].is_none())
+        .map(|k| k.to_string())
+        .collect();
+    if !missing.is_empty() {
+        return Err(anyhow!(
+            "robots {} left without their report (Bye) within {timeout:?}: the result file \
+             needs each robot's policy name and fallback count",
+            missing.join(", ")
+        ));
+    }
+    let reports = std::mem::take(&mut s.reports)
+        .into_iter()
+        .flatten()
+        .collect();
     let fresh = Referee::new(s.referee.env().clone());
     Ok((
         std::mem::replace(&mut s.referee, fresh),
         std::mem::take(&mut s.stats),
+        reports,
     ))
 }
