@@ -127,43 +127,63 @@ impl Features {
         }
     }
 
+    /// The shape of one input of the vocabulary (batch 1) for this decision.
+    pub fn dims(&self, input: Input) -> [usize; 3] {
+        let (t, r) = (self.t, self.r);
+        match input {
+            Input::TaskFeatures => [1, t, TASK_FEATURES],
+            Input::TaskGraph => [1, t, t],
+            Input::TaskMask => [1, t, 1],
+            Input::RobotFeatures => [1, r, ROBOT_FEATURES],
+            Input::RobotGraph => [1, r, r],
+            Input::RobotMask => [1, r, 1],
+            Input::Depot => [1, 2, 1],
+            Input::ActionMask => [1, t + 1, 1],
+        }
+    }
+
+    /// The number of values of one input.
+    pub fn len(&self, input: Input) -> usize {
+        self.dims(input).iter().product()
+    }
+
+    /// Writes one input of the vocabulary into `out` (zeroed, `len(input)` values, row-major).
+    pub fn fill(&self, input: Input, view: &View<'_>, ws: &Workspace, out: &mut [f32]) {
+        let (t, r) = (self.t, self.r);
+        match input {
+            Input::TaskFeatures => rows_into(out, &self.task_feat),
+            Input::RobotFeatures => rows_into(out, &self.robot_feat),
+            Input::TaskGraph => graph_into(out, t, &self.task_feat),
+            Input::RobotGraph => graph_into(out, r, &self.robot_feat),
+            Input::TaskMask => out[..self.task_cols.len()].fill(1.0),
+            Input::RobotMask => out[..self.robot_rows.len()].fill(1.0),
+            Input::Depot => {
+                out[0] = view.env.depot.x as f32;
+                out[1] = view.env.depot.y as f32;
+            }
+            Input::ActionMask => {
+                out[0] = 1.0;
+                for (slot, &c) in self.task_cols.iter().enumerate() {
+                    if ws.feasible.binary_search(&ws.open[c]).is_ok() {
+                        out[1 + slot] = 1.0;
+                    }
+                }
+            }
+        }
+    }
+
     /// The tensor for one input of the vocabulary (batch 1).
     pub fn tensor(&self, input: Input, view: &View<'_>, ws: &Workspace) -> TractResult<Tensor> {
-        let (t, r) = (self.t, self.r);
         let shape: TVec<usize> = match input {
-            Input::TaskFeatures => tvec![1, t, TASK_FEATURES],
-            Input::TaskGraph => tvec![1, t, t],
-            Input::TaskMask => tvec![1, t],
-            Input::RobotFeatures => tvec![1, r, ROBOT_FEATURES],
-            Input::RobotGraph => tvec![1, r, r],
-            Input::RobotMask => tvec![1, r],
-            Input::Depot => tvec![1, 2],
-            Input::ActionMask => tvec![1, t + 1],
+            Input::TaskMask | Input::RobotMask | Input::Depot | Input::ActionMask => {
+                self.dims(input)[..2].into()
+            }
+            _ => self.dims(input)[..].into(),
         };
         let mut tensor = Tensor::zero::<f32>(&shape)?;
         {
             let mut view_mut = tensor.try_as_plain_ram_mut()?;
-            let out = view_mut.as_slice_mut::<f32>()?;
-            match input {
-                Input::TaskFeatures => rows_into(out, &self.task_feat),
-                Input::RobotFeatures => rows_into(out, &self.robot_feat),
-                Input::TaskGraph => graph_into(out, t, &self.task_feat),
-                Input::RobotGraph => graph_into(out, r, &self.robot_feat),
-                Input::TaskMask => out[..self.task_cols.len()].fill(1.0),
-                Input::RobotMask => out[..self.robot_rows.len()].fill(1.0),
-                Input::Depot => {
-                    out[0] = view.env.depot.x as f32;
-                    out[1] = view.env.depot.y as f32;
-                }
-                Input::ActionMask => {
-                    out[0] = 1.0;
-                    for (slot, &c) in self.task_cols.iter().enumerate() {
-                        if ws.feasible.binary_search(&ws.open[c]).is_ok() {
-                            out[1 + slot] = 1.0;
-                        }
-                    }
-                }
-            }
+            self.fill(input, view, ws, view_mut.as_slice_mut::<f32>()?);
         }
         Ok(tensor)
     }

@@ -1,0 +1,178 @@
+//! Parity of the trainer's forward pass with tract's run of the exported file.
+
+use std::collections::HashMap;
+
+use candle_core::{Device, Tensor};
+use mrta_policy::arch::{Arch, ArchSpec, Hyper};
+use mrta_policy::contract::{Input, Size};
+use mrta_policy::tract_onnx::prelude::*;
+use mrta_policy::writer::{encode, InitRng};
+use mrta_policy::LoadedModel;
+
+use crate::backend::Net;
+
+/// Random inputs of batch 1 at t x r, the last rows padding (mask 0, zero graph rows).
+fn random_inputs(t: usize, r: usize, seed: u64) -> Vec<(Input, Vec<usize>, Vec<f32>)> {
+    let mut rng = InitRng::new(seed);
+    let mut u = move || 0.5 * (rng.uniform(1.0) + 1.0);
+    let (tr, rr) = (t - 2, r - 1); // real rows
+    let mut out = Vec::new();
+    for input in Input::ALL {
+        let (dims, data): (Vec<usize>, Vec<f32>) = match input {
+            Input::TaskFeatures => (
+                vec![1, t, 4],
+                (0..t * 4)
+                    .map(|i| if i / 4 < tr { u() } else { 0.0 })
+                    .collect(),
+            ),
+            Input::RobotFeatures => (
+                vec![1, r, 5],
+                (0..r * 5)
+                    .map(|i| if i / 5 < rr { u() } else { 0.0 })
+                    .collect(),
+            ),
+            Input::TaskGraph | Input::RobotGraph => {
+                let (n, real) = if input == Input::TaskGraph {
+                    (t, tr)
+                } else {
+                    (r, rr)
+                };
+                let mut g = vec![0.0; n * n];
+                for i in 0..real {
+                    for j in i + 1..real {
+                        let v = u();
+                        g[i * n + j] = v;
+                        g[j * n + i] = v;
+                    }
+                }
+                (vec![1, n, n], g)
+            }
+            Input::TaskMask => (
+                vec![1, t],
+                (0..t).map(|i| f32::from(u8::from(i < tr))).collect(),
+            ),
+            Input::RobotMask => (
+                vec![1, r],
+                (0..r).map(|i| f32::from(u8::from(i < rr))).collect(),
+            ),
+            Input::Depot => (vec![1, 2], vec![u(), u()]),
+            Input::ActionMask => (
+                vec![1, t + 1],
+                (0..=t)
+                    .map(|i| f32::from(u8::from(i == 0 || (i <= tr && i % 3 != 0))))
+                    .collect(),
+            ),
+        };
+        out.push((input, dims, data));
+    }
+    out
+}
+
+/// The largest |candle - tract| over every output, for `arch` with random weights.
+fn parity(arch: Arch, hyper: Hyper, t: usize, r: usize, seed: u64) -> f32 {
+    let spec = ArchSpec {
+        arch,
+        hyper,
+        tasks: Size::Fixed(t),
+        robots: Size::Fixed(r),
+        seed,
+    };
+    let mut net = Net::new(spec).expect("net");
+    let bytes = encode(&net.export().expect("export"));
+    let model = LoadedModel::from_bytes(&bytes, "parity").expect("the export meets the contract");
+    let inputs = random_inputs(t, r, seed + 1);
+    let map: HashMap<&'static str, Tensor> = inputs
+        .iter()
+        .map(|(i, d, v)| {
+            (
+                i.name(),
+                Tensor::from_slice(v, d.clone(), &Device::Cpu).expect("tensor"),
+            )
+        })
+        .collect();
+    let ours = net.forward(&map).expect("forward");
+    let feed: TVec<TValue> = model
+        .interface
+        .inputs
+        .iter()
+        .map(|want| {
+            let (_, d, v) = inputs.iter().find(|(i, _, _)| i == want).expect("input");
+            mrta_policy::tract_onnx::prelude::Tensor::from_shape(d, v)
+                .expect("tract tensor")
+                .into_tvalue()
+        })
+        .collect();
+    let theirs = model.spawn().expect("state").run(feed).expect("tract run");
+    let mut worst = 0.0f32;
+    for (k, out) in model.interface.outputs.iter().enumerate() {
+        let a = ours[out.name()]
+            .flatten_all()
+            .expect("flat")
+            .to_vec1::<f32>()
+            .expect("vec");
+        let b = theirs[k]
+            .to_plain_array_view::<f32>()
+            .expect("f32")
+            .iter()
+            .copied()
+            .collect::<Vec<_>>();
+        assert_eq!(a.len(), b.len(), "{} sizes", out.name());
+        for (x, y) in a.iter().zip(&b) {
+            if *x < -1e6 && *y < -1e6 {
+                // A masked score: -1e9 here, -inf in tract's LogSoftmax; both never chosen.
+                continue;
+            }
+            assert!(
+                x.is_finite() && y.is_finite(),
+                "{arch:?} {}: ours {x} tract {y}",
+                out.name()
+            );
+            worst = worst.max((x - y).abs());
+        }
+    }
+    worst
+}
+
+#[test]
+fn trainer_forward_equals_tract_on_the_exported_file() {
+    let small = Hyper {
+        hidden: 16,
+        heads: 4,
+        ..Hyper::PAPER
+    };
+    for arch in [Arch::BigCam, Arch::CapAm, Arch::Mlp] {
+        for seed in [1, 2] {
+            let d = parity(arch, small, 12, 4, seed);
+            assert!(d < 1e-4, "{arch:?} seed {seed}: max |diff| {d}");
+        }
+    }
+    for arch in [Arch::BigCam, Arch::CapAm] {
+        let d = parity(arch, Hyper::PAPER, 50, 6, 7);
+        assert!(
+            d < 1e-4,
+            "{arch:?} paper hyperparameters at 50x6: max |diff| {d}"
+        );
+    }
+}
+
+#[test]
+fn untrained_export_equals_the_writers_file() {
+    let spec = ArchSpec {
+        arch: Arch::BigCam,
+        hyper: Hyper {
+            hidden: 16,
+            heads: 4,
+            ..Hyper::PAPER
+        },
+        tasks: Size::Fixed(10),
+        robots: Size::Fixed(3),
+        seed: 5,
+    };
+    let net = Net::new(spec).expect("net");
+    let ours = encode(&net.export().expect("export"));
+    let writer = encode(&mrta_policy::arch::build(&spec).expect("build"));
+    assert_eq!(
+        ours, writer,
+        "the trainer's initial weights differ from the writer's"
+    );
+}
