@@ -686,7 +686,22 @@ fn measure_swarm_against_local() {
         ..SwarmOptions::default()
     };
     for preset in [Preset::Bigcam, Preset::Capamtd] {
-        let rows = mrta_launch::swarm::bench(preset, &sizes, 0, 3, &opts).expect("bench");
+        let rows = mrta_launch::swarm::bench(preset, &sizes, 0, 3, "expert", &opts).expect("bench");
         println!("{}", mrta_launch::swarm::bench_table(&rows));
     }
+}
+
+/// `cargo test --release -p mrta-launch --test swarm -- --ignored --nocapture measure_onnx`:
+/// the same with the shipped expert-incentive file (robot-node RSS with a tract plan loaded).
+#[test]
+#[ignore = "a measurement, not a test: prints the swarm benchmark with an ONNX policy"]
+fn measure_onnx_swarm_against_local() {
+    let sizes = [(50, 6), (100, 12), (250, 30)];
+    let opts = SwarmOptions {
+        program: Some(MRTA.into()),
+        ..SwarmOptions::default()
+    };
+    let rows =
+        mrta_launch::swarm::bench(Preset::Bigcam, &sizes, 0, 3, EXPERT_ONNX, &opts).expect("bench");
+    println!("{}", mrta_launch::swarm::bench_table(&rows));
 }

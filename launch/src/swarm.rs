@@ -10,7 +10,6 @@ use std::process::{ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context};
-use mrta_common::decision::BuiltinPolicy;
 use mrta_common::result::{Provenance, RunResult};
 use mrta_common::Scenario;
 use mrta_policy::Sampling;
@@ -425,6 +424,8 @@ impl Signals {
 #[derive(Debug, Clone)]
 pub struct SwarmBenchRow {
     pub preset: &'static str,
+    /// The `--policy` value.
+    pub policy: String,
     pub tasks: usize,
     pub robots: u32,
     pub decisions: usize,
@@ -440,19 +441,22 @@ pub struct SwarmBenchRow {
     pub bytes_per_decision: f64,
     /// The largest robot-node peak RSS (VmHWM), MiB.
     pub max_robot_rss_mib: f64,
-    /// Whether the swarm's decision log equals the local engine's.
+    /// Whether the swarm's decision log and fallback count equal the local engine's.
     pub equal: bool,
 }
 
 /// Runs each size once on the swarm and `local_reps` times on the local engine (median), same
-/// scenario, policy `expert`, seed `seed`.
+/// scenario, policy (a `--policy` value, used with `opts.sampling`), seed `seed`.
 pub fn bench(
     preset: mrta_common::preset::Preset,
     sizes: &[(usize, u32)],
     seed: u64,
     local_reps: usize,
+    policy: &str,
     opts: &SwarmOptions,
 ) -> anyhow::Result<Vec<SwarmBenchRow>> {
+    let spec = mrta_policy::PolicySpec::parse(policy, opts.sampling)
+        .with_context(|| format!("--policy {policy}"))?;
     let mut rows = Vec::new();
     for &(tasks, robots) in sizes {
         let scenario = preset.generate(tasks, robots, seed);
@@ -460,15 +464,21 @@ pub fn bench(
         let mut local = None;
         for _ in 0..local_reps.max(1) {
             let t = Instant::now();
-            let (r, _) = crate::run::run_local(&scenario, BuiltinPolicy::Expert, seed);
+            let (r, _) = crate::run::run_local_with(
+                &scenario,
+                &|seed, k| spec.instantiate(seed, k),
+                seed,
+                false,
+            );
             local_times.push(t.elapsed().as_secs_f64());
             local = Some(r);
         }
         let local = local.ok_or_else(|| anyhow!("no local run"))?;
-        let swarm = run_swarm(&scenario, "expert", seed, opts)?;
+        let swarm = run_swarm(&scenario, policy, seed, opts)?;
         let n = swarm.result.decisions.len().max(1) as f64;
         rows.push(SwarmBenchRow {
             preset: preset.name(),
+            policy: policy.to_string(),
             tasks,
             robots,
             decisions: swarm.result.decisions.len(),
@@ -479,7 +489,8 @@ pub fn bench(
             messages_per_decision: swarm.stats.messages() as f64 / n,
             bytes_per_decision: swarm.stats.bytes() as f64 / n,
             max_robot_rss_mib: swarm.stats.max_robot_rss_kib() as f64 / 1024.0,
-            equal: swarm.result.decisions == local.decisions,
+            equal: swarm.result.decisions == local.decisions
+                && swarm.result.fallbacks == local.fallbacks,
         });
     }
     Ok(rows)
@@ -487,8 +498,9 @@ pub fn bench(
 
 /// The benchmark as a table.
 pub fn bench_table(rows: &[SwarmBenchRow]) -> String {
-    let mut s = String::from(
-        "swarm episode vs local engine (expert policy; swarm: one run, local: median)\n\
+    let policy = rows.first().map_or("-", |r| r.policy.as_str());
+    let mut s = format!(
+        "swarm episode vs local engine (policy {policy}; swarm: one run, local: median)\n\
          preset   size     decisions  local s  startup s  episode s  total s  x local  msgs/dec  bytes/dec  robot RSS MiB  equal\n",
     );
     for r in rows {
