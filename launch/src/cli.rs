@@ -32,6 +32,19 @@ pub enum Command {
     WorldSim(mrta_world_sim::Args),
     /// ONNX policy files: inspect, write an architecture, measure inference.
     Policy(mrta_policy::cli::PolicyArgs),
+    /// Train a policy (imitation of the expert) and write it as an ONNX policy file, with
+    /// checkpoints, a training curve (CSV, SVG) and a held-out evaluation.
+    Train(mrta_train::cli::TrainArgs),
+    /// Analyses of trained policies.
+    #[command(subcommand)]
+    Analyze(Analyze),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Analyze {
+    /// Mean Sinkhorn distance between an incentive policy's weights and the expert's, over a
+    /// fixed set of states, for a series of checkpoints (the BiG-CAM paper's Fig. 6); CSV + SVG.
+    Sinkhorn(mrta_train::analyze::SinkhornArgs),
 }
 
 fn parse_preset(s: &str) -> Result<Preset, String> {

@@ -41,5 +41,10 @@ pub fn run_cli(args: cli::Cli) -> anyhow::Result<()> {
         Command::RobotNode(a) => mrta_robot_node::run(a),
         Command::WorldSim(a) => mrta_world_sim::run(a),
         Command::Policy(a) => mrta_policy::cli::run(&a),
+        Command::Train(a) => {
+            let command: Vec<String> = std::env::args().collect();
+            mrta_train::cli::run(&a, &command.join(" ")).map(|_| ())
+        }
+        Command::Analyze(cli::Analyze::Sinkhorn(a)) => mrta_train::analyze::run(&a).map(|_| ()),
     }
 }

@@ -3,9 +3,19 @@
 //! - [`backend`]: the architectures of `mrta_policy::arch` computed with candle tensors (the
 //!   same definition the ONNX writer uses, so the exported file is the trained network).
 //! - [`data`]: states and the expert's answers recorded from expert episodes.
+//! - [`imitate`]: imitation of the expert, with checkpoints that resume the same run;
+//!   [`adam`] the optimiser.
+//! - [`eval`]: held-out completion rates; [`plot`]: curves as CSV and SVG.
+//! - [`cli`]: `mrta train`.
 
+pub mod adam;
+pub mod analyze;
 pub mod backend;
+pub mod cli;
 pub mod data;
+pub mod eval;
+pub mod imitate;
+pub mod plot;
 
 #[cfg(test)]
 mod tests;

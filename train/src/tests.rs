@@ -176,3 +176,103 @@ fn untrained_export_equals_the_writers_file() {
         "the trainer's initial weights differ from the writer's"
     );
 }
+
+mod training {
+    use crate::imitate::{Checkpoint, TrainConfig, Trainer};
+    use mrta_policy::arch::Hyper;
+
+    fn config(arch: &str) -> TrainConfig {
+        TrainConfig {
+            arch: arch.into(),
+            hyper: Hyper {
+                hidden: 16,
+                heads: 4,
+                layers: 1,
+                ..Hyper::PAPER
+            },
+            preset: "bigcam".into(),
+            tasks: 20,
+            robots: 3,
+            scenarios: 4,
+            validation: 2,
+            batch: 16,
+            lr: 3e-3,
+            seed: 9,
+        }
+    }
+
+    #[test]
+    fn a_short_run_lowers_the_imitation_loss_and_exports_a_usable_policy() {
+        for arch in ["bigcam", "capam"] {
+            let mut t = Trainer::new(config(arch)).expect("trainer");
+            let (before, _) = t.training_loss().expect("loss");
+            for _ in 0..60 {
+                t.step().expect("step");
+            }
+            let (after, _) = t.training_loss().expect("loss");
+            assert!(
+                after < 0.8 * before,
+                "{arch}: imitation loss on the training samples {before} -> {after} after 60 steps"
+            );
+            let dir = tempfile::tempdir().expect("dir");
+            let path = dir.path().join(format!("{arch}.onnx"));
+            mrta_policy::writer::write(&t.net.export().expect("export"), &path).expect("write");
+            // The file a robot node loads: the contract checks pass and episodes run on it.
+            let held_out =
+                crate::data::scenarios(mrta_common::preset::Preset::Bigcam, 20, 3, 77, 2);
+            let stats = crate::eval::evaluate(&path.to_string_lossy(), &held_out, 0)
+                .expect("the exported file is accepted as a policy");
+            assert_eq!(stats.scenarios, 2);
+            assert!(stats.mean.is_finite());
+        }
+    }
+
+    #[test]
+    fn resume_continues_the_same_run() {
+        let mut straight = Trainer::new(config("capam")).expect("trainer");
+        for _ in 0..12 {
+            straight.step().expect("step");
+        }
+        let mut first = Trainer::new(config("capam")).expect("trainer");
+        for _ in 0..5 {
+            first.step().expect("step");
+        }
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("run.ckpt");
+        first
+            .checkpoint()
+            .expect("checkpoint")
+            .save(&path)
+            .expect("save");
+        drop(first);
+        let mut resumed = Trainer::resume(Checkpoint::load(&path).expect("load")).expect("resume");
+        assert_eq!(resumed.step, 5);
+        for _ in 0..7 {
+            resumed.step().expect("step");
+        }
+        assert_eq!(resumed.step, 12);
+        let (a, b) = (
+            straight.net.weights().expect("w"),
+            resumed.net.weights().expect("w"),
+        );
+        assert_eq!(
+            a, b,
+            "a resumed run must end with the weights of the straight run"
+        );
+        assert_eq!(straight.adam.m, resumed.adam.m);
+    }
+
+    #[test]
+    fn a_damaged_checkpoint_is_refused_with_its_path() {
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("bad.ckpt");
+        std::fs::write(&path, b"not a checkpoint").expect("write");
+        let e = Checkpoint::load(&path)
+            .expect_err("garbage must be refused")
+            .to_string();
+        assert!(
+            e.contains("bad.ckpt") && e.contains("mrta-train-checkpoint-1"),
+            "{e}"
+        );
+    }
+}

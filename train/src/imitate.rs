@@ -1,0 +1,376 @@
+//! Imitation of the expert (the first stage of training, issue 5): the incentive policy's
+//! `weight_mean` regressed onto the expert incentive on the edges the model sees (log scale,
+//! since the matching only compares weights), `weight_std` onto a tenth of it (a small spread
+//! for `--sample`), and the direct policy's `scores` trained on the expert's choices
+//! (cross-entropy). Steps are seeded and stateless (the batch of step s is a hash of the seed
+//! and s), and a checkpoint holds the weights, the optimiser and the curve, so a resumed run is
+//! the same run.
+
+use std::path::Path;
+use std::time::Instant;
+
+use candle_core::Tensor;
+use mrta_common::preset::Preset;
+use mrta_policy::arch::{Arch, ArchSpec, Hyper};
+use mrta_policy::contract::{Kind, Size};
+use serde::{Deserialize, Serialize};
+
+use crate::adam::Adam;
+use crate::backend::Net;
+use crate::data::{self, batch, Sample};
+use crate::eval::VALIDATION_SEED;
+use crate::plot::write_atomic;
+
+/// Everything that defines a training run (kept in its checkpoints).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub arch: String,
+    pub hyper: Hyper,
+    pub preset: String,
+    pub tasks: usize,
+    pub robots: u32,
+    /// Training scenarios: seeds 0..scenarios.
+    pub scenarios: usize,
+    /// Validation scenarios: seeds from [`VALIDATION_SEED`].
+    pub validation: usize,
+    pub batch: usize,
+    pub lr: f64,
+    /// Seed of the initial weights and of the batches.
+    pub seed: u64,
+}
+
+impl TrainConfig {
+    pub fn arch(&self) -> anyhow::Result<Arch> {
+        Arch::parse(&self.arch).ok_or_else(|| {
+            anyhow::anyhow!(
+                "unknown architecture {:?}; known: bigcam, capam, mlp",
+                self.arch
+            )
+        })
+    }
+
+    pub fn preset(&self) -> anyhow::Result<Preset> {
+        Preset::ALL
+            .into_iter()
+            .find(|p| p.name() == self.preset)
+            .ok_or_else(|| {
+                anyhow::anyhow!("unknown preset {:?}; known: bigcam, capamtd", self.preset)
+            })
+    }
+
+    pub fn spec(&self) -> anyhow::Result<ArchSpec> {
+        Ok(ArchSpec {
+            arch: self.arch()?,
+            hyper: self.hyper,
+            tasks: Size::Fixed(self.tasks),
+            robots: Size::Fixed(self.robots as usize),
+            seed: self.seed,
+        })
+    }
+}
+
+/// One point of the training curve.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    pub step: u64,
+    /// Mean training loss over the steps since the previous point.
+    pub train_loss: f64,
+    pub validation_loss: f64,
+    /// Direct: share of validation decisions where the argmax is the expert's choice.
+    /// Incentive: share of validation edges whose mean is within 10 % of the expert's.
+    pub validation_agreement: f64,
+    /// Training wall time so far (seconds, summed over resumed sessions).
+    pub seconds: f64,
+}
+
+/// A resumable state of a run.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Checkpoint {
+    pub format: String,
+    pub config: TrainConfig,
+    pub step: u64,
+    pub weights: Vec<Vec<f32>>,
+    pub adam: Adam,
+    pub curve: Vec<CurvePoint>,
+}
+
+pub const CHECKPOINT_FORMAT: &str = "mrta-train-checkpoint-1";
+
+impl Checkpoint {
+    pub fn load(path: &Path) -> anyhow::Result<Checkpoint> {
+        let bytes = std::fs::read(path)
+            .map_err(|e| anyhow::anyhow!("checkpoint {}: {e}", path.display()))?;
+        let c: Checkpoint = postcard::from_bytes(&bytes).map_err(|e| {
+            anyhow::anyhow!(
+                "checkpoint {}: not a {CHECKPOINT_FORMAT} file ({e})",
+                path.display()
+            )
+        })?;
+        anyhow::ensure!(
+            c.format == CHECKPOINT_FORMAT,
+            "checkpoint {}: format {:?}, this build reads {CHECKPOINT_FORMAT:?}",
+            path.display(),
+            c.format
+        );
+        Ok(c)
+    }
+
+    pub fn save(&self, path: &Path) -> anyhow::Result<()> {
+        let bytes = postcard::to_stdvec(self)?;
+        write_atomic(path, &bytes)
+            .map_err(|e| anyhow::anyhow!("checkpoint {}: {e}", path.display()))
+    }
+}
+
+/// An imitation run in progress.
+pub struct Trainer {
+    pub config: TrainConfig,
+    pub net: Net,
+    pub adam: Adam,
+    pub step: u64,
+    pub curve: Vec<CurvePoint>,
+    train: Vec<Sample>,
+    validation: Vec<Sample>,
+    /// Loss sum and count since the last curve point.
+    pending: (f64, u64),
+    started: Instant,
+    seconds_before: f64,
+}
+
+impl std::fmt::Debug for Trainer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trainer")
+            .field("config", &self.config)
+            .field("step", &self.step)
+            .finish_non_exhaustive()
+    }
+}
+
+/// splitmix64 of (seed, step, j): the batch of a step depends on nothing else.
+fn pick(seed: u64, step: u64, j: u64, n: usize) -> usize {
+    let mut z =
+        seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ j.wrapping_mul(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z % n as u64) as usize
+}
+
+/// The imitation loss of a batch, and the agreement measure of [`CurvePoint`].
+fn loss(net: &mut Net, b: &data::Batch) -> anyhow::Result<(Tensor, f64)> {
+    let out = net.forward(&b.inputs)?;
+    match net.kind {
+        Kind::Incentive => {
+            let mask = &b.edge_mask;
+            let n = mask.sum_all()?.maximum(1.0)?;
+            let target = b.edges.maximum(1e-4)?.log()?;
+            let mean = out
+                .get("weight_mean")
+                .ok_or_else(|| anyhow::anyhow!("no weight_mean"))?
+                .log()?;
+            let std = out
+                .get("weight_std")
+                .ok_or_else(|| anyhow::anyhow!("no weight_std"))?
+                .log()?;
+            let dm = (&mean - &target)?;
+            let em = (dm.sqr()? * mask)?.sum_all()?.broadcast_div(&n)?;
+            let ds = (std - (&target + 0.1f64.ln())?)?;
+            let es = (ds.sqr()? * mask)?.sum_all()?.broadcast_div(&n)?;
+            let close = (dm
+                .abs()?
+                .lt(1.1f64.ln())?
+                .to_dtype(candle_core::DType::F32)?
+                * mask)?
+                .sum_all()?
+                .broadcast_div(&n)?
+                .to_scalar::<f32>()?;
+            Ok(((em + (es * 0.1)?)?, f64::from(close)))
+        }
+        Kind::Direct => {
+            let scores = out
+                .get("scores")
+                .ok_or_else(|| anyhow::anyhow!("no scores"))?;
+            let picked = scores.gather(&b.choice, 1)?; // [B, 1]
+            let nll = picked.mean_all()?.neg()?;
+            let best = scores.argmax_keepdim(1)?; // [B, 1] u32
+            let agree = best
+                .eq(&b.choice)?
+                .to_dtype(candle_core::DType::F32)?
+                .mean_all()?
+                .to_scalar::<f32>()?;
+            Ok((nll, f64::from(agree)))
+        }
+    }
+}
+
+/// Runs `f` on chunks of at most `size` samples.
+fn chunks(samples: &[Sample], size: usize) -> impl Iterator<Item = Vec<&Sample>> {
+    samples.chunks(size.max(1)).map(|c| c.iter().collect())
+}
+
+impl Trainer {
+    /// A new run: records the expert's samples and draws the initial weights.
+    pub fn new(config: TrainConfig) -> anyhow::Result<Trainer> {
+        let spec = config.spec()?;
+        let net = Net::new(spec)?;
+        let adam = Adam::new(config.lr, &net.params);
+        Trainer::with_state(config, net, adam, 0, Vec::new())
+    }
+
+    /// A run continued from its checkpoint.
+    pub fn resume(c: Checkpoint) -> anyhow::Result<Trainer> {
+        let spec = c.config.spec()?;
+        let net = Net::with_weights(spec, &c.weights)?;
+        anyhow::ensure!(
+            c.adam.m.len() == net.params.len(),
+            "checkpoint optimiser state has {} tensors, the network {}",
+            c.adam.m.len(),
+            net.params.len()
+        );
+        Trainer::with_state(c.config, net, c.adam, c.step, c.curve)
+    }
+
+    fn with_state(
+        config: TrainConfig,
+        net: Net,
+        adam: Adam,
+        step: u64,
+        curve: Vec<CurvePoint>,
+    ) -> anyhow::Result<Trainer> {
+        anyhow::ensure!(config.batch > 0, "batch must be >= 1");
+        anyhow::ensure!(config.scenarios > 0, "scenarios must be >= 1");
+        let preset = config.preset()?;
+        let (t, r) = (config.tasks, config.robots);
+        let train = data::expert_samples(
+            &data::scenarios(preset, t, r, 0, config.scenarios),
+            t,
+            r as usize,
+        );
+        let validation = data::expert_samples(
+            &data::scenarios(preset, t, r, VALIDATION_SEED, config.validation),
+            t,
+            r as usize,
+        );
+        anyhow::ensure!(
+            !train.is_empty(),
+            "the expert made no recordable decision on {} training scenarios",
+            config.scenarios
+        );
+        let seconds_before = curve.last().map_or(0.0, |p| p.seconds);
+        Ok(Trainer {
+            config,
+            net,
+            adam,
+            step,
+            curve,
+            train,
+            validation,
+            pending: (0.0, 0),
+            started: Instant::now(),
+            seconds_before,
+        })
+    }
+
+    pub fn train_samples(&self) -> usize {
+        self.train.len()
+    }
+    pub fn validation_samples(&self) -> usize {
+        self.validation.len()
+    }
+
+    /// One optimiser step; returns the batch loss.
+    pub fn step(&mut self) -> anyhow::Result<f64> {
+        let n = self.train.len();
+        let picked: Vec<&Sample> = (0..self.config.batch as u64)
+            .map(|j| &self.train[pick(self.config.seed, self.step, j, n)])
+            .collect();
+        let b = batch(&picked, self.config.tasks, self.config.robots as usize)?;
+        let (l, _) = loss(&mut self.net, &b)?;
+        let grads = l.backward()?;
+        self.adam.step(&self.net.params, &grads)?;
+        self.step += 1;
+        let v = f64::from(l.to_scalar::<f32>()?);
+        self.pending.0 += v;
+        self.pending.1 += 1;
+        Ok(v)
+    }
+
+    /// Mean loss and agreement over the validation samples.
+    pub fn validate(&mut self) -> anyhow::Result<(f64, f64)> {
+        let validation = std::mem::take(&mut self.validation);
+        let r = self.mean_loss(&validation);
+        self.validation = validation;
+        r
+    }
+
+    /// Mean loss and agreement over every training sample (no update).
+    pub fn training_loss(&mut self) -> anyhow::Result<(f64, f64)> {
+        let train = std::mem::take(&mut self.train);
+        let r = self.mean_loss(&train);
+        self.train = train;
+        r
+    }
+
+    /// Mean loss and agreement over `samples` (weighted by chunk size).
+    fn mean_loss(&mut self, samples: &[Sample]) -> anyhow::Result<(f64, f64)> {
+        let (mut sum, mut agree, mut count) = (0.0, 0.0, 0usize);
+        let (t, r) = (self.config.tasks, self.config.robots as usize);
+        for chunk in chunks(samples, 64) {
+            let b = batch(&chunk, t, r)?;
+            let (l, a) = loss(&mut self.net, &b)?;
+            sum += f64::from(l.to_scalar::<f32>()?) * chunk.len() as f64;
+            agree += a * chunk.len() as f64;
+            count += chunk.len();
+        }
+        let c = count.max(1) as f64;
+        Ok((sum / c, agree / c))
+    }
+
+    /// Adds a curve point (validation now, training loss since the last point).
+    pub fn record(&mut self) -> anyhow::Result<CurvePoint> {
+        let (validation_loss, validation_agreement) = self.validate()?;
+        let train_loss = if self.pending.1 > 0 {
+            self.pending.0 / self.pending.1 as f64
+        } else {
+            f64::NAN
+        };
+        self.pending = (0.0, 0);
+        let p = CurvePoint {
+            step: self.step,
+            train_loss,
+            validation_loss,
+            validation_agreement,
+            seconds: self.seconds(),
+        };
+        self.curve.push(p.clone());
+        Ok(p)
+    }
+
+    /// Training wall time of the run so far.
+    pub fn seconds(&self) -> f64 {
+        self.seconds_before + self.started.elapsed().as_secs_f64()
+    }
+
+    pub fn checkpoint(&self) -> anyhow::Result<Checkpoint> {
+        Ok(Checkpoint {
+            format: CHECKPOINT_FORMAT.to_string(),
+            config: self.config.clone(),
+            step: self.step,
+            weights: self.net.weights()?,
+            adam: self.adam.clone(),
+            curve: self.curve.clone(),
+        })
+    }
+}
+
+/// The training curve as CSV.
+pub fn curve_csv(curve: &[CurvePoint]) -> String {
+    let mut s = String::from("step,train_loss,validation_loss,validation_agreement,seconds\n");
+    for p in curve {
+        s.push_str(&format!(
+            "{},{},{},{},{:.3}\n",
+            p.step, p.train_loss, p.validation_loss, p.validation_agreement, p.seconds
+        ));
+    }
+    s
+}
