@@ -252,12 +252,16 @@ pub fn run(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
         &mut model,
         "mrta.description",
         &format!(
-            "{} {} policy trained by imitation of the expert incentive (mrta train, {} steps, \
-             batch {}, lr {}, {} training scenarios)",
+            "{} {} policy trained by imitation of the expert (BiG-MRTA) {} (mrta train, {} \
+             steps, batch {}, lr {}, {} training scenarios)",
             c.arch,
             match trainer.net.kind {
                 mrta_policy::contract::Kind::Incentive => "incentive",
                 mrta_policy::contract::Kind::Direct => "direct",
+            },
+            match trainer.net.kind {
+                mrta_policy::contract::Kind::Incentive => "incentive weights",
+                mrta_policy::contract::Kind::Direct => "choices",
             },
             trainer.step,
             c.batch,
