@@ -205,6 +205,9 @@ pub struct BenchArgs {
     /// Comma-separated sizes as TASKSxROBOTS.
     #[arg(long, default_value = "50x6,100x12,250x30,500x60,500x120")]
     pub sizes: String,
+    /// The policy of `mrta bench swarm` (as `mrta run --policy`).
+    #[arg(long, default_value = "expert")]
+    pub policy: String,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

@@ -86,7 +86,7 @@ impl LoadedModel {
             source,
         })?;
         let label = path.display().to_string();
-        Self::from_bytes(&bytes, &label).map_err(|source| LoadError::Contract {
+        Self::from_vec(bytes, &label).map_err(|source| LoadError::Contract {
             path: label,
             source: Box::new(source),
         })
@@ -94,26 +94,36 @@ impl LoadedModel {
 
     /// Checks and optimises a model given as bytes.
     pub fn from_bytes(bytes: &[u8], label: &str) -> Result<LoadedModel, ContractError> {
+        Self::from_vec(bytes.to_vec(), label)
+    }
+
+    /// The same, consuming the bytes: each stage's copy of the weights (file bytes, protobuf,
+    /// tract's inference model) is dropped as soon as the next exists, which keeps a robot's
+    /// peak memory down (a process loads its model once, at start).
+    fn from_vec(bytes: Vec<u8>, label: &str) -> Result<LoadedModel, ContractError> {
         let proto =
-            pb::ModelProto::decode(bytes).map_err(|e| ContractError::Decode(e.to_string()))?;
-        let sha256 = Sha256::digest(bytes)
+            pb::ModelProto::decode(&bytes[..]).map_err(|e| ContractError::Decode(e.to_string()))?;
+        let sha256 = Sha256::digest(&bytes)
             .iter()
             .map(|b| format!("{b:02x}"))
             .collect();
-        Self::from_proto(&proto, label, sha256)
+        drop(bytes);
+        Self::from_proto(proto, label, sha256)
     }
 
     fn from_proto(
-        proto: &pb::ModelProto,
+        proto: pb::ModelProto,
         label: &str,
         sha256: String,
     ) -> Result<LoadedModel, ContractError> {
-        let contract = read_contract(proto)?;
-        let interface = check_interface(proto, &contract)?;
+        let contract = read_contract(&proto)?;
+        let interface = check_interface(&proto, &contract)?;
+        let parameters = parameter_count(&proto);
         let mut model = tract_onnx::onnx()
             .with_ignore_output_shapes(true)
-            .model_for_proto_model(proto)
+            .model_for_proto_model(&proto)
             .map_err(tract_err("read the graph"))?;
+        drop(proto);
         let t = model.symbols.sym("T");
         let r = model.symbols.sym("R");
         let dim = |a: Axis| -> TDim {
@@ -203,7 +213,7 @@ impl LoadedModel {
             weight_mean: find(Output::WeightMean),
             weight_std: find(Output::WeightStd),
             scores: find(Output::Scores),
-            parameters: parameter_count(proto),
+            parameters,
             contract,
             interface,
             source: label.to_string(),

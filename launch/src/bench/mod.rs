@@ -58,7 +58,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if args.what == BenchWhat::Swarm {
         let opts = crate::swarm::SwarmOptions::default();
         for preset in mrta_common::preset::Preset::ALL {
-            let rows = crate::swarm::bench(preset, &sizes, 0, 3, "expert", &opts)?;
+            let rows = crate::swarm::bench(preset, &sizes, 0, 3, &args.policy, &opts)?;
             println!("{}", crate::swarm::bench_table(&rows));
         }
     }
