@@ -5,6 +5,7 @@
 //! - [`data`]: states and the expert's answers recorded from expert episodes.
 //! - [`imitate`]: imitation of the expert, with checkpoints that resume the same run;
 //!   [`adam`] the optimiser.
+//! - [`ppo`]: PPO fine-tuning of an imitation checkpoint on the local engine.
 //! - [`eval`]: held-out completion rates; [`plot`]: curves as CSV and SVG.
 //! - [`cli`]: `mrta train`.
 
@@ -16,6 +17,7 @@ pub mod data;
 pub mod eval;
 pub mod imitate;
 pub mod plot;
+pub mod ppo;
 
 #[cfg(test)]
 mod tests;
