@@ -19,15 +19,17 @@ use crate::contract::{
 /// A refusal to load a policy file, naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
-    #[error("policy file {path}: {source}")]
+    // The cause is part of the message and deliberately not a `source()`: callers print
+    // chains with `{:#}`, which would repeat it.
+    #[error("policy file {path}: {cause}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
-    #[error("policy file {path} does not fit the policy contract (POLICY.md): {source}")]
+    #[error("policy file {path} does not fit the policy contract (POLICY.md): {cause}")]
     Contract {
         path: String,
-        source: Box<ContractError>,
+        cause: Box<ContractError>,
     },
 }
 
@@ -81,14 +83,14 @@ pub fn parameter_count(model: &pb::ModelProto) -> usize {
 impl LoadedModel {
     /// Reads, checks and optimises the file at `path`.
     pub fn load(path: &Path) -> Result<LoadedModel, LoadError> {
-        let bytes = std::fs::read(path).map_err(|source| LoadError::Io {
+        let bytes = std::fs::read(path).map_err(|cause| LoadError::Io {
             path: path.to_path_buf(),
-            source,
+            cause,
         })?;
         let label = path.display().to_string();
-        Self::from_vec(bytes, &label).map_err(|source| LoadError::Contract {
+        Self::from_vec(bytes, &label).map_err(|cause| LoadError::Contract {
             path: label,
-            source: Box::new(source),
+            cause: Box::new(cause),
         })
     }
 
