@@ -1,5 +1,6 @@
-//! `mrta train`: imitation of the expert, checkpoints, resume, the curve as CSV and SVG, the
-//! export as a policy file and a held-out evaluation beside the expert and Feas-Rnd.
+//! `mrta train`: imitation of the expert or PPO fine-tuning on the local engine, checkpoints,
+//! resume, the curve as CSV and SVG, the export as a policy file and a held-out evaluation beside
+//! the expert and Feas-Rnd.
 
 use std::io::IsTerminal as _;
 use std::path::{Path, PathBuf};
@@ -12,6 +13,7 @@ use crate::data;
 use crate::eval::{evaluate, Stats, HELD_OUT_SEED};
 use crate::imitate::{curve_csv, Checkpoint, TrainConfig, Trainer};
 use crate::plot::{svg, write_atomic, Series};
+use crate::ppo::{curve_csv as ppo_curve_csv, Ppo, PpoCheckpoint, PpoConfig, ROLLOUT_SEED};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum PolicyKind {
@@ -21,11 +23,23 @@ pub enum PolicyKind {
     Direct,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    /// Imitation of the expert (BiG-MRTA).
+    Imitation,
+    /// PPO on the local engine, from an imitation checkpoint (--init).
+    Ppo,
+}
+
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// What the policy outputs.
-    #[arg(long, value_enum)]
-    pub kind: PolicyKind,
+    /// Training method: imitation of the expert, or PPO fine-tuning of an imitation
+    /// checkpoint (--init) on the local engine.
+    #[arg(long, value_enum, default_value_t = Method::Imitation)]
+    pub method: Method,
+    /// What the policy outputs (a new imitation run; --init and --resume keep theirs).
+    #[arg(long, value_enum, required_unless_present_any = ["init", "resume"])]
+    pub kind: Option<PolicyKind>,
     /// Architecture: bigcam (incentive); capam or mlp (direct). Default: by --kind.
     #[arg(long)]
     pub arch: Option<String>,
@@ -58,9 +72,11 @@ pub struct TrainArgs {
     pub eval: usize,
     #[arg(long, default_value_t = 32)]
     pub batch: usize,
-    #[arg(long, default_value_t = 1e-3)]
-    pub lr: f64,
-    /// Seed of the initial weights and the batches.
+    /// Learning rate. Default: 1e-3 (imitation), 1e-4 (PPO).
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Seed of the initial weights and the batches (PPO: of the rollout draws and the
+    /// minibatch order).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Embedding width h (papers: 128).
@@ -78,6 +94,24 @@ pub struct TrainArgs {
     /// Also keep each periodic checkpoint as OUT.stepNNNNNN.ckpt (for `mrta analyze sinkhorn`).
     #[arg(long)]
     pub keep_checkpoints: bool,
+    /// PPO: the imitation checkpoint to fine-tune (its configuration is kept).
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// PPO: iterations in all (a resumed run continues up to this many).
+    #[arg(long, default_value_t = 20)]
+    pub iterations: u64,
+    /// PPO: rollout episodes per iteration (scenarios of seeds from 2000000).
+    #[arg(long, default_value_t = 8)]
+    pub episodes: usize,
+    /// PPO, incentive: probability per decision of drawing the LogNormal weights.
+    #[arg(long, default_value_t = 0.2)]
+    pub epsilon: f64,
+    /// PPO: passes over each iteration's decisions (minibatches of --batch).
+    #[arg(long, default_value_t = 4)]
+    pub epochs: usize,
+    /// PPO: weight of the entropy bonus.
+    #[arg(long, default_value_t = 0.01)]
+    pub entropy: f64,
 }
 
 /// `OUT` with its extension replaced by `ext` (`policy.onnx` -> `policy.ckpt`).
@@ -122,8 +156,8 @@ impl Progress {
 fn config_of(args: &TrainArgs) -> TrainConfig {
     let arch = args.arch.clone().unwrap_or_else(|| {
         match args.kind {
-            PolicyKind::Incentive => "bigcam",
-            PolicyKind::Direct => "capam",
+            Some(PolicyKind::Incentive) => "bigcam",
+            Some(PolicyKind::Direct) | None => "capam",
         }
         .to_string()
     });
@@ -140,7 +174,7 @@ fn config_of(args: &TrainArgs) -> TrainConfig {
         scenarios: args.scenarios,
         validation: args.validation,
         batch: args.batch,
-        lr: args.lr,
+        lr: args.lr.unwrap_or(1e-3),
         seed: args.seed,
     }
 }
@@ -161,6 +195,9 @@ pub fn run(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
         "--out {}: the policy file must end in .onnx",
         args.out.display()
     );
+    if args.method == Method::Ppo {
+        return run_ppo(args, command);
+    }
     let ckpt = sibling(&args.out, "ckpt");
     let mut trainer = match &args.resume {
         Some(path) => {
@@ -178,15 +215,18 @@ pub fn run(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
         }
         None => {
             let config = config_of(args);
+            let kind = args
+                .kind
+                .ok_or_else(|| anyhow::anyhow!("a new imitation run needs --kind"))?;
             let kind_ok = matches!(
-                (args.kind, config.arch.as_str()),
+                (kind, config.arch.as_str()),
                 (PolicyKind::Incentive, "bigcam") | (PolicyKind::Direct, "capam" | "mlp")
             );
             anyhow::ensure!(
                 kind_ok,
                 "--arch {} does not give a {:?} policy (incentive: bigcam; direct: capam, mlp)",
                 config.arch,
-                args.kind
+                kind
             );
             Trainer::new(config)?
         }
@@ -278,18 +318,36 @@ pub fn run(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
         ),
     );
     set_meta(&mut model, "mrta.train.command", command);
+    set_meta(&mut model, "mrta.train.method", "imitation");
     set_meta(&mut model, "mrta.train.steps", &trainer.step.to_string());
     set_meta(&mut model, "mrta.train.seconds", &format!("{seconds:.0}"));
-    let tmp = sibling(&args.out, "eval.onnx");
+    let evaluation = evaluate_and_write(model, c, &args.out, args.eval)?;
+    Ok(Report {
+        steps: trainer.step,
+        seconds,
+        train_samples: trainer.train_samples(),
+        evaluation,
+    })
+}
+
+/// Writes the policy file of `model` after a held-out evaluation of `eval` scenarios (0: none)
+/// beside the expert and Feas-Rnd, whose results join the model card.
+fn evaluate_and_write(
+    mut model: mrta_policy::tract_onnx::pb::ModelProto,
+    c: &TrainConfig,
+    out: &Path,
+    eval: usize,
+) -> anyhow::Result<Vec<Stats>> {
+    let tmp = sibling(out, "eval.onnx");
     write_atomic(&tmp, &encode(&model))?;
     let mut evaluation = Vec::new();
-    if args.eval > 0 {
-        eprintln!("held-out evaluation on {} unseen scenarios", args.eval);
+    if eval > 0 {
+        eprintln!("held-out evaluation on {eval} unseen scenarios");
         let preset = c.preset()?;
-        let held_out = data::scenarios(preset, c.tasks, c.robots, HELD_OUT_SEED, args.eval);
+        let held_out = data::scenarios(preset, c.tasks, c.robots, HELD_OUT_SEED, eval);
         let file = tmp.to_string_lossy().to_string();
         let mut ours = evaluate(&file, &held_out, 0)?;
-        ours.policy = args.out.display().to_string();
+        ours.policy = out.display().to_string();
         evaluation.push(ours);
         evaluation.push(evaluate("expert", &held_out, 0)?);
         evaluation.push(evaluate("feas-rnd", &held_out, 0)?);
@@ -300,13 +358,166 @@ pub fn run(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
         set_meta(&mut model, "mrta.train.held_out", &card);
     }
     std::fs::remove_file(&tmp).ok();
-    write_atomic(&args.out, &encode(&model))?;
+    write_atomic(out, &encode(&model))?;
+    Ok(evaluation)
+}
+
+/// `mrta train --method ppo`: iterations of rollouts and updates from `--init` (or `--resume`),
+/// a curve point and a checkpoint per iteration, then the export and the evaluation.
+fn run_ppo(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
+    let ckpt = sibling(&args.out, "ckpt");
+    let mut run = match (&args.resume, &args.init) {
+        (Some(path), _) => {
+            let c = PpoCheckpoint::load(path)?;
+            eprintln!(
+                "resuming {} at iteration {} (from {}; {} {} {}x{})",
+                path.display(),
+                c.iteration,
+                c.init,
+                c.config.arch,
+                c.config.preset,
+                c.config.tasks,
+                c.config.robots
+            );
+            Ppo::resume(c)?
+        }
+        (None, Some(path)) => {
+            let c = Checkpoint::load(path)?;
+            let ppo = PpoConfig {
+                episodes: args.episodes,
+                epsilon: args.epsilon,
+                entropy: args.entropy,
+                epochs: args.epochs,
+                minibatch: args.batch,
+                lr: args.lr.unwrap_or(1e-4),
+                seed: args.seed,
+                ..PpoConfig::default()
+            };
+            eprintln!(
+                "PPO from {} (imitation step {}; {} {} {}x{})",
+                path.display(),
+                c.step,
+                c.config.arch,
+                c.config.preset,
+                c.config.tasks,
+                c.config.robots
+            );
+            Ppo::from_imitation(c, ppo, path.display().to_string())?
+        }
+        (None, None) => anyhow::bail!("--method ppo needs --init IMITATION.ckpt (or --resume)"),
+    };
+    let first = run.iteration;
+    let session = std::time::Instant::now();
+    while run.iteration < args.iterations {
+        let p = run.iterate()?;
+        let done = run.iteration - first;
+        let rate = session.elapsed().as_secs_f64() / done as f64;
+        eprintln!(
+            "iteration {}/{} rollout completion {:.2} % policy loss {:.4} value loss {:.4} \
+             entropy {:.4} ({} decisions, {} in the policy loss) {:.1} s/iteration",
+            p.iteration,
+            args.iterations,
+            p.completion,
+            p.policy_loss,
+            p.value_loss,
+            p.entropy,
+            p.decisions,
+            p.policy_decisions,
+            rate
+        );
+        run.checkpoint()?.save(&ckpt)?;
+        write_ppo_curve(&run, &args.out)?;
+    }
+    run.checkpoint()?.save(&ckpt)?;
+    write_ppo_curve(&run, &args.out)?;
+    let seconds = run.seconds();
+    let mut model = run.net.export()?;
+    let c = &run.config;
+    let kind = match run.net.kind {
+        mrta_policy::contract::Kind::Incentive => "incentive",
+        mrta_policy::contract::Kind::Direct => "direct",
+    };
+    let p = &run.ppo;
+    set_meta(
+        &mut model,
+        "mrta.name",
+        &format!("{}-ppo-{}-{}x{}", c.arch, c.preset, c.tasks, c.robots),
+    );
+    set_meta(
+        &mut model,
+        "mrta.description",
+        &format!(
+            "{} {kind} policy: imitation of the expert ({}), then PPO on the local engine \
+             (mrta train --method ppo, {} iterations of {} episodes, reward the completion \
+             rate, clip {}, GAE gamma {} lambda {}, entropy {}, lr {}{})",
+            c.arch,
+            run.init,
+            run.iteration,
+            p.episodes,
+            p.clip,
+            p.gamma,
+            p.lambda,
+            p.entropy,
+            p.lr,
+            if kind == "incentive" {
+                format!(", epsilon {}", p.epsilon)
+            } else {
+                String::new()
+            }
+        ),
+    );
+    set_meta(
+        &mut model,
+        "mrta.trained_on",
+        &format!(
+            "preset {} {}x{}: imitation seeds 0..{}, PPO rollouts seeds {}..{}",
+            c.preset,
+            c.tasks,
+            c.robots,
+            c.scenarios,
+            ROLLOUT_SEED,
+            ROLLOUT_SEED + run.iteration * p.episodes as u64
+        ),
+    );
+    set_meta(&mut model, "mrta.train.command", command);
+    set_meta(&mut model, "mrta.train.method", "ppo");
+    set_meta(&mut model, "mrta.train.init", &run.init);
+    set_meta(
+        &mut model,
+        "mrta.train.iterations",
+        &run.iteration.to_string(),
+    );
+    set_meta(&mut model, "mrta.train.episodes", &p.episodes.to_string());
+    set_meta(&mut model, "mrta.train.seconds", &format!("{seconds:.0}"));
+    let evaluation = evaluate_and_write(model, c, &args.out, args.eval)?;
     Ok(Report {
-        steps: trainer.step,
+        steps: run.iteration,
         seconds,
-        train_samples: trainer.train_samples(),
+        train_samples: run.curve.iter().map(|p| p.decisions).sum(),
         evaluation,
     })
+}
+
+fn write_ppo_curve(run: &Ppo, out: &Path) -> anyhow::Result<()> {
+    let curve = &run.curve;
+    write_atomic(&sibling(out, "curve.csv"), ppo_curve_csv(curve).as_bytes())?;
+    let chart = svg(
+        &format!(
+            "PPO: {} {}x{}",
+            run.config.arch, run.config.tasks, run.config.robots
+        ),
+        "iteration",
+        "rollout completion (%)",
+        &[Series {
+            name: "rollout completion".into(),
+            points: curve
+                .iter()
+                .map(|p| (p.iteration as f64, p.completion))
+                .collect(),
+        }],
+    );
+    write_atomic(&sibling(out, "curve.svg"), chart.as_bytes())?;
+    Ok(())
 }
 
 fn write_curve(trainer: &Trainer, out: &Path) -> anyhow::Result<()> {
