@@ -382,6 +382,12 @@ fn run_ppo(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             Ppo::resume(c)?
         }
         (None, Some(path)) => {
+            anyhow::ensure!(
+                ckpt != *path,
+                "--out {} would overwrite the --init checkpoint {}: choose another --out",
+                args.out.display(),
+                path.display()
+            );
             let c = Checkpoint::load(path)?;
             let ppo = PpoConfig {
                 episodes: args.episodes,

@@ -1037,6 +1037,67 @@ mod tests {
     }
 
     #[test]
+    fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
+        use crate::cli::{Method, TrainArgs};
+        let dir = tempfile::tempdir().expect("dir");
+        let init_path = dir.path().join("init.ckpt");
+        init("capam").save(&init_path).expect("save");
+        let out = dir.path().join("ppo.onnx");
+        let mut args = TrainArgs {
+            method: Method::Ppo,
+            kind: None,
+            arch: None,
+            preset: "bigcam".into(),
+            tasks: 20,
+            robots: 3,
+            steps: 0,
+            out: out.clone(),
+            resume: None,
+            scenarios: 1,
+            validation: 0,
+            eval: 1,
+            batch: 16,
+            lr: None,
+            seed: 5,
+            hidden: 16,
+            layers: 1,
+            log_every: 1,
+            checkpoint_every: 1,
+            keep_checkpoints: false,
+            init: Some(init_path),
+            iterations: 1,
+            episodes: 1,
+            epsilon: 0.2,
+            epochs: 1,
+            entropy: 0.01,
+        };
+        let report = crate::cli::run(&args, "mrta train --method ppo").expect("ppo run");
+        assert_eq!(report.steps, 1);
+        assert_eq!(report.evaluation.len(), 3);
+        let bytes = std::fs::read(&out).expect("policy file");
+        let model = mrta_policy::LoadedModel::from_bytes(&bytes, "ppo").expect("contract");
+        let meta = |k: &str| {
+            model
+                .contract
+                .metadata
+                .iter()
+                .find(|(key, _)| key == k)
+                .map(|(_, v)| v.clone())
+        };
+        assert_eq!(meta("mrta.train.method").as_deref(), Some("ppo"));
+        assert_eq!(meta("mrta.train.iterations").as_deref(), Some("1"));
+        assert!(meta("mrta.train.held_out").is_some());
+        let csv = std::fs::read_to_string(dir.path().join("ppo.curve.csv")).expect("curve");
+        assert_eq!(csv.lines().count(), 2, "{csv}");
+        // --resume continues to --iterations 2 from the run's checkpoint.
+        args.resume = Some(dir.path().join("ppo.ckpt"));
+        args.iterations = 2;
+        args.eval = 0;
+        let report = crate::cli::run(&args, "mrta train --method ppo --resume").expect("resume");
+        assert_eq!(report.steps, 2);
+    }
+
+    #[test]
     fn lognormal_terms_match_the_closed_form() {
         let dev = &Device::Cpu;
         let (m, s, w) = (0.5f64, 0.1f64, 0.6f64);
