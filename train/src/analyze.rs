@@ -4,9 +4,11 @@
 //!
 //! For each state and each real robot row with at least one edge, the policy's `weight_mean`
 //! and the expert incentive on that row's edges are each normalised into a distribution over
-//! the row's tasks; the distance between the two is the entropy-regularised optimal transport
-//! cost (Sinkhorn) with the Euclidean distance between the tasks as ground cost. A state's
-//! value is the mean over its rows; the reported value is the mean (and std) over the states.
+//! the row's tasks; the distance between the two is the Sinkhorn divergence
+//! `S(p, q) = OT(p, q) - (OT(p, p) + OT(q, q)) / 2`, with `OT` the entropy-regularised optimal
+//! transport cost and the Euclidean distance between the tasks as ground cost (the divergence
+//! removes the entropic bias, so identical weights give 0). A state's value is the mean over
+//! its rows; the reported value is the mean (and std) over the states.
 
 use std::path::{Path, PathBuf};
 
@@ -80,7 +82,8 @@ pub fn state_distance(s: &Sample, mean: &[f32], t: usize, r: usize) -> Option<f6
                 cost.push((dx * dx + dy * dy).sqrt());
             }
         }
-        rows.push(sinkhorn(&p, &q, &cost, EPSILON, ITERATIONS));
+        let ot = |a: &[f64], b: &[f64]| sinkhorn(a, b, &cost, EPSILON, ITERATIONS);
+        rows.push(ot(&p, &q) - 0.5 * (ot(&p, &p) + ot(&q, &q)));
     }
     (!rows.is_empty()).then(|| rows.iter().sum::<f64>() / rows.len() as f64)
 }
@@ -202,7 +205,32 @@ fn svg_path(csv: &Path) -> PathBuf {
 
 #[cfg(test)]
 mod tests {
-    use super::sinkhorn;
+    use super::{sinkhorn, state_distance};
+    use crate::data::Sample;
+    use mrta_policy::contract::Input;
+
+    #[test]
+    fn a_policy_equal_to_the_expert_is_at_distance_zero() {
+        // One robot row, three tasks on a line 0.1 km apart; the third edge does not exist.
+        let mut inputs: Vec<Vec<f32>> = Input::ALL.iter().map(|_| Vec::new()).collect();
+        let tf = Input::ALL
+            .iter()
+            .position(|&i| i == Input::TaskFeatures)
+            .expect("input");
+        inputs[tf] = vec![0.1, 0.5, 1.0, 0.5, 0.2, 0.5, 1.0, 0.5, 0.3, 0.5, 1.0, 0.5];
+        let s = Sample {
+            inputs,
+            edges: vec![0.6, 0.2, 0.0],
+            edge_mask: vec![1.0, 1.0, 0.0],
+            choice: 1,
+        };
+        // Scaled weights are the same distribution; the masked edge's value is ignored.
+        let same = state_distance(&s, &[0.3, 0.1, 9.0], 3, 1).expect("a row");
+        assert!(same.abs() < 1e-9, "{same}");
+        let other = state_distance(&s, &[0.2, 0.6, 0.0], 3, 1).expect("a row");
+        // (0.75, 0.25) against (0.25, 0.75): half the mass moves 0.1 km, about 0.05.
+        assert!(other > 0.045 && other < 0.051, "{other}");
+    }
 
     #[test]
     fn sinkhorn_moves_mass_at_the_ground_cost() {
