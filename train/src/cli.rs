@@ -420,13 +420,14 @@ fn run_ppo(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
         let rate = session.elapsed().as_secs_f64() / done as f64;
         eprintln!(
             "iteration {}/{} rollout completion {:.2} % policy loss {:.4} value loss {:.4} \
-             entropy {:.4} ({} decisions, {} in the policy loss) {:.1} s/iteration",
+             entropy {:.4} clipped {:.2} ({} decisions, {} in the policy loss) {:.1} s/iteration",
             p.iteration,
             args.iterations,
             p.completion,
             p.policy_loss,
             p.value_loss,
             p.entropy,
+            p.clip_fraction,
             p.decisions,
             p.policy_decisions,
             rate

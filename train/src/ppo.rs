@@ -535,6 +535,8 @@ pub struct PpoPoint {
     pub policy_loss: f64,
     pub value_loss: f64,
     pub entropy: f64,
+    /// Share of the policy-loss ratios outside [1 - clip, 1 + clip], over every minibatch.
+    pub clip_fraction: f64,
     /// Decisions recorded / in the policy loss.
     pub decisions: usize,
     pub policy_decisions: usize,
@@ -730,7 +732,7 @@ impl Ppo {
                 }
             }
         }
-        let (policy_loss, entropy, policy_decisions) = self.update_policy(&items)?;
+        let (policy_loss, entropy, clip_fraction, policy_decisions) = self.update_policy(&items)?;
         let value_loss = self.update_critic(&items)?;
         let decisions = items.len();
         drop(items);
@@ -742,6 +744,7 @@ impl Ppo {
             policy_loss,
             value_loss,
             entropy,
+            clip_fraction,
             decisions,
             policy_decisions,
             seconds: self.seconds(),
@@ -761,11 +764,12 @@ impl Ppo {
         v
     }
 
-    /// The clipped-objective epochs; returns the mean policy loss, mean entropy, decisions used.
-    fn update_policy(&mut self, items: &[Item<'_>]) -> anyhow::Result<(f64, f64, usize)> {
+    /// The clipped-objective epochs; returns the mean policy loss, mean entropy, clip
+    /// fraction and the number of decisions used.
+    fn update_policy(&mut self, items: &[Item<'_>]) -> anyhow::Result<(f64, f64, f64, usize)> {
         let used: Vec<&Item<'_>> = items.iter().filter(|i| i.step.explored).collect();
         if used.is_empty() {
-            return Ok((f64::NAN, f64::NAN, 0));
+            return Ok((f64::NAN, f64::NAN, f64::NAN, 0));
         }
         let n = used.len() as f64;
         let mean = used.iter().map(|i| f64::from(i.adv)).sum::<f64>() / n;
@@ -778,6 +782,7 @@ impl Ppo {
         let (t, r) = (self.config.tasks, self.config.robots as usize);
         let dev = &Device::Cpu;
         let (mut loss_sum, mut ent_sum, mut count) = (0.0, 0.0, 0usize);
+        let (mut clipped, mut ratios) = (0usize, 0usize);
         for epoch in 0..self.ppo.epochs as u64 {
             let order = self.order(used.len(), epoch);
             for chunk in order.chunks(self.ppo.minibatch) {
@@ -812,6 +817,10 @@ impl Ppo {
                 let adv = Tensor::from_vec(adv, picked.len(), dev)?;
                 let ratio = (logp - old)?.clamp(-20.0f32, 20.0f32)?.exp()?;
                 let c = self.ppo.clip as f32;
+                for x in ratio.to_vec1::<f32>()? {
+                    clipped += usize::from((x - 1.0).abs() > c);
+                    ratios += 1;
+                }
                 let s1 = (&ratio * &adv)?;
                 let s2 = (ratio.clamp(1.0 - c, 1.0 + c)? * &adv)?;
                 let pl = s1.minimum(&s2)?.mean_all()?.neg()?;
@@ -825,7 +834,8 @@ impl Ppo {
             }
         }
         let c = count.max(1) as f64;
-        Ok((loss_sum / c, ent_sum / c, used.len()))
+        let cf = clipped as f64 / ratios.max(1) as f64;
+        Ok((loss_sum / c, ent_sum / c, cf, used.len()))
     }
 
     /// The critic's regression onto the returns; returns its mean loss.
@@ -877,16 +887,18 @@ fn summaries(steps: &[&Step], t: usize, r: usize) -> candle_core::Result<Tensor>
 /// The PPO curve as CSV.
 pub fn curve_csv(curve: &[PpoPoint]) -> String {
     let mut s = String::from(
-        "iteration,rollout_completion,policy_loss,value_loss,entropy,decisions,policy_decisions,seconds\n",
+        "iteration,rollout_completion,policy_loss,value_loss,entropy,clip_fraction,decisions,\
+         policy_decisions,seconds\n",
     );
     for p in curve {
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{:.3}\n",
+            "{},{},{},{},{},{},{},{},{:.3}\n",
             p.iteration,
             p.completion,
             p.policy_loss,
             p.value_loss,
             p.entropy,
+            p.clip_fraction,
             p.decisions,
             p.policy_decisions,
             p.seconds
@@ -1095,6 +1107,50 @@ mod tests {
         args.eval = 0;
         let report = crate::cli::run(&args, "mrta train --method ppo --resume").expect("resume");
         assert_eq!(report.steps, 2);
+    }
+
+    #[test]
+    fn the_loss_log_prob_at_the_rollout_weights_is_the_rollouts() {
+        for arch in ["bigcam", "capam"] {
+            let mut p = Ppo::from_imitation(init(arch), ppo(), "test".into()).expect("ppo");
+            let ro = rollouts(&p.net, &p.config, &p.ppo, 0).expect("rollouts");
+            let steps: Vec<&Step> = ro
+                .iter()
+                .flat_map(|r| r.steps.iter())
+                .filter(|s| s.explored)
+                .collect();
+            assert!(!steps.is_empty());
+            let samples: Vec<&Sample> = steps.iter().map(|s| &s.sample).collect();
+            let b = batch(&samples, 20, 3).expect("batch");
+            let out = p.net.forward(&b.inputs).expect("forward");
+            let logp = match p.net.kind {
+                Kind::Direct => output(&out, "scores")
+                    .expect("scores")
+                    .gather(&b.choice, 1)
+                    .expect("gather")
+                    .squeeze(1)
+                    .expect("squeeze"),
+                Kind::Incentive => {
+                    lognormal_terms(
+                        &output(&out, "weight_mean").expect("m"),
+                        &output(&out, "weight_std").expect("s"),
+                        &b.edges,
+                        &b.edge_mask,
+                    )
+                    .expect("terms")
+                    .0
+                }
+            };
+            let logp = logp.to_vec1::<f32>().expect("v");
+            for (s, l) in steps.iter().zip(&logp) {
+                let tol = 1e-3 * (1.0 + s.old_logp.abs());
+                assert!(
+                    (s.old_logp - l).abs() < tol,
+                    "{arch}: rollout log-prob {} vs batch {l}",
+                    s.old_logp
+                );
+            }
+        }
     }
 
     #[test]
