@@ -32,8 +32,9 @@ pub enum Command {
     WorldSim(mrta_world_sim::Args),
     /// ONNX policy files: inspect, write an architecture, measure inference.
     Policy(mrta_policy::cli::PolicyArgs),
-    /// Train a policy (imitation of the expert) and write it as an ONNX policy file, with
-    /// checkpoints, a training curve (CSV, SVG) and a held-out evaluation.
+    /// Train a policy (imitation of the expert, or PPO fine-tuning of an imitation checkpoint)
+    /// and write it as an ONNX policy file, with checkpoints, a training curve (CSV, SVG) and a
+    /// held-out evaluation.
     Train(mrta_train::cli::TrainArgs),
     /// Analyses of trained policies.
     #[command(subcommand)]
