@@ -72,7 +72,8 @@ pub struct TrainArgs {
     pub eval: usize,
     #[arg(long, default_value_t = 32)]
     pub batch: usize,
-    /// Learning rate. Default: 1e-3 (imitation), 1e-4 (PPO).
+    /// Learning rate. Default: 1e-3 (imitation); PPO 1e-5 (incentive), 3e-5 (direct): at 1e-4
+    /// PPO moved the BiG-CAM policy away from its imitation (held-out 63.9 -> 58.8 %).
     #[arg(long)]
     pub lr: Option<f64>,
     /// Seed of the initial weights and the batches (PPO: of the rollout draws and the
@@ -389,13 +390,14 @@ fn run_ppo(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 path.display()
             );
             let c = Checkpoint::load(path)?;
+            let incentive = matches!(c.config.arch()?, mrta_policy::arch::Arch::BigCam);
             let ppo = PpoConfig {
                 episodes: args.episodes,
                 epsilon: args.epsilon,
                 entropy: args.entropy,
                 epochs: args.epochs,
                 minibatch: args.batch,
-                lr: args.lr.unwrap_or(1e-4),
+                lr: args.lr.unwrap_or(if incentive { 1e-5 } else { 3e-5 }),
                 seed: args.seed,
                 ..PpoConfig::default()
             };
