@@ -127,6 +127,37 @@ impl Features {
         }
     }
 
+    /// The SPEC 4 decision on model weights: `weights[a * t + b]` for model robot row a and
+    /// task row b (only the feasible edges are read). Rows and columns the crop dropped get no
+    /// edge: they leave `ws.rows` / `ws.open`; then the core's tie-break and matching decide.
+    /// `row_map` and `col_map` are scratch buffers, reused between decisions.
+    pub fn match_on(
+        &self,
+        view: &View<'_>,
+        ws: &mut Workspace,
+        weights: &[f64],
+        row_map: &mut Vec<usize>,
+        col_map: &mut Vec<usize>,
+    ) -> Option<u32> {
+        let t = self.t;
+        row_map.clear();
+        row_map.extend(self.row_slot.iter().copied().filter(|&s| s != DROPPED));
+        col_map.clear();
+        col_map.extend(self.col_slot.iter().copied().filter(|&s| s != DROPPED));
+        let mut idx = 0;
+        ws.rows.retain(|_| {
+            idx += 1;
+            self.row_slot[idx - 1] != DROPPED
+        });
+        let mut idx = 0;
+        ws.open.retain(|_| {
+            idx += 1;
+            self.col_slot[idx - 1] != DROPPED
+        });
+        ws.build_graph(view.env, |_, r, c| weights[row_map[r] * t + col_map[c]]);
+        ws.own_match()
+    }
+
     /// The shape of one input of the vocabulary (batch 1) for this decision.
     pub fn dims(&self, input: Input) -> [usize; 3] {
         let (t, r) = (self.t, self.r);

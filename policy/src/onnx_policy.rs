@@ -11,7 +11,7 @@ use mrta_common::rng::{StableRng, Stream};
 use tract_onnx::prelude::*;
 
 use crate::contract::Kind;
-use crate::features::{Features, DROPPED};
+use crate::features::Features;
 use crate::model::LoadedModel;
 
 /// Greedy or stochastic use of a policy's outputs.
@@ -202,38 +202,13 @@ impl OnnxPolicy {
                 &format!("the policy gave edge (robot {k}, task {i}) the weight {w}"),
             );
         }
-        // The crop: rows and columns the model did not see get no edge.
-        self.row_map.clear();
-        self.row_map.extend(
-            self.features
-                .row_slot
-                .iter()
-                .copied()
-                .filter(|&s| s != DROPPED),
-        );
-        self.col_map.clear();
-        self.col_map.extend(
-            self.features
-                .col_slot
-                .iter()
-                .copied()
-                .filter(|&s| s != DROPPED),
-        );
-        let row_slot = &self.features.row_slot;
-        let mut idx = 0;
-        ws.rows.retain(|_| {
-            idx += 1;
-            row_slot[idx - 1] != DROPPED
-        });
-        let col_slot = &self.features.col_slot;
-        let mut idx = 0;
-        ws.open.retain(|_| {
-            idx += 1;
-            col_slot[idx - 1] != DROPPED
-        });
-        let (weights, row_map, col_map) = (&self.weights, &self.row_map, &self.col_map);
-        ws.build_graph(view.env, |_, r, c| weights[row_map[r] * t + col_map[c]]);
-        ws.own_match()
+        self.features.match_on(
+            view,
+            ws,
+            &self.weights,
+            &mut self.row_map,
+            &mut self.col_map,
+        )
     }
 
     fn direct(&mut self, view: &View<'_>, ws: &mut Workspace) -> Option<u32> {
