@@ -1,0 +1,470 @@
+//! PPO fine-tuning on the local engine, after imitation (BiG-CAM / CapAM papers): seeded
+//! rollouts in which every robot runs the current network, the episode's completion rate as the
+//! reward, GAE over each robot's decisions with a separate critic, and the clipped objective with
+//! an entropy bonus.
+//!
+//! - Rollouts: episode `e` of iteration `i` is the scenario of seed
+//!   [`ROLLOUT_SEED`]` + i * E + e` (the run's preset and size); robot `k` draws from
+//!   `StableRng(mix(ppo seed, scenario seed), Robot(k))`, so the same state gives the same
+//!   rollouts.
+//! - Direct policies draw the entry from the masked softmax of `scores` (allowed: the depot and
+//!   the feasible tasks fed, as `onnx_policy` does). Incentive policies explore with probability
+//!   epsilon per decision: a LogNormal draw per fed feasible edge (mean `weight_mean`, std
+//!   `weight_std`, the parameterisation of `onnx_policy::lognormal`), else the mean; then the
+//!   core's matching decides. Only explored decisions enter the policy loss; their log-prob is
+//!   the sum of the LogNormal log-densities over the fed feasible edges.
+//! - Critic: an MLP (19 -> 64 -> 64 -> 1, tanh) over a fixed-size summary of the decision's
+//!   inputs (see [`summary`]); its own parameters and Adam. Its values are computed after the
+//!   rollouts (it does not change during them), in batches.
+//! - Reward: the episode's completion rate (0..1) at its end, credited to each robot's last
+//!   recorded decision; GAE per robot trajectory (terminal after the last decision);
+//!   advantages normalised over the decisions of the policy loss.
+//! - Update: `epochs` passes of shuffled minibatches (seeded), clipped ratio (clip 0.2), entropy
+//!   bonus (direct: masked softmax entropy; incentive: mean LogNormal entropy per fed feasible
+//!   edge), Adam with gradient-norm clipping; the critic regresses the GAE returns.
+
+use std::path::Path;
+use std::time::Instant;
+
+use candle_core::{Device, Tensor};
+use mrta_policy::contract::Kind;
+use serde::{Deserialize, Serialize};
+
+use crate::adam::Adam;
+use crate::backend::Net;
+use crate::data::{batch, Sample};
+use crate::imitate::{Checkpoint, TrainConfig};
+use crate::plot::write_atomic;
+
+/// First seed of the rollout scenarios (training 0.., validation 500000.., held-out 1000000..).
+pub const ROLLOUT_SEED: u64 = 2_000_000;
+
+/// The PPO hyperparameters (kept in the checkpoint).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PpoConfig {
+    /// Episodes per iteration.
+    pub episodes: usize,
+    /// Incentive: probability per decision of the LogNormal draw (else the mean).
+    pub epsilon: f64,
+    /// Clip of the probability ratio.
+    pub clip: f64,
+    pub gamma: f64,
+    pub lambda: f64,
+    /// Weight of the entropy bonus.
+    pub entropy: f64,
+    /// Passes over an iteration's decisions.
+    pub epochs: usize,
+    pub minibatch: usize,
+    pub lr: f64,
+    pub critic_lr: f64,
+    /// Seed of the rollout draws and the minibatch order.
+    pub seed: u64,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig {
+            episodes: 8,
+            epsilon: 0.2,
+            clip: 0.2,
+            gamma: 1.0,
+            lambda: 0.95,
+            entropy: 0.01,
+            epochs: 4,
+            minibatch: 32,
+            lr: 1e-4,
+            critic_lr: 1e-3,
+            seed: 0,
+        }
+    }
+}
+
+mod critic;
+mod rollout;
+#[cfg(test)]
+mod tests;
+
+pub use critic::{summary, Critic, SUMMARY};
+pub use rollout::{gae, lognormal_terms, rollouts, Rollout, Step};
+use rollout::{mix, output};
+
+/// One point of the PPO curve (one iteration).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PpoPoint {
+    pub iteration: u64,
+    /// Mean completion rate (percent) of the iteration's rollouts (before its update).
+    pub completion: f64,
+    pub policy_loss: f64,
+    pub value_loss: f64,
+    pub entropy: f64,
+    /// Share of the policy-loss ratios outside [1 - clip, 1 + clip], over every minibatch.
+    pub clip_fraction: f64,
+    /// Decisions recorded / in the policy loss.
+    pub decisions: usize,
+    pub policy_decisions: usize,
+    pub seconds: f64,
+}
+
+/// A resumable state of a PPO run.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PpoCheckpoint {
+    pub format: String,
+    pub config: TrainConfig,
+    pub ppo: PpoConfig,
+    /// The imitation checkpoint the run started from.
+    pub init: String,
+    pub iteration: u64,
+    pub weights: Vec<Vec<f32>>,
+    pub adam: Adam,
+    pub critic: Vec<Vec<f32>>,
+    pub critic_adam: Adam,
+    pub curve: Vec<PpoPoint>,
+}
+
+pub const PPO_CHECKPOINT_FORMAT: &str = "mrta-train-ppo-checkpoint-1";
+
+impl PpoCheckpoint {
+    pub fn load(path: &Path) -> anyhow::Result<PpoCheckpoint> {
+        let bytes = std::fs::read(path)
+            .map_err(|e| anyhow::anyhow!("checkpoint {}: {e}", path.display()))?;
+        let c: PpoCheckpoint = postcard::from_bytes(&bytes)
+            .ok()
+            .filter(|c: &PpoCheckpoint| c.format == PPO_CHECKPOINT_FORMAT)
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "checkpoint {}: not a {PPO_CHECKPOINT_FORMAT} file",
+                    path.display()
+                )
+            })?;
+        Ok(c)
+    }
+
+    pub fn save(&self, path: &Path) -> anyhow::Result<()> {
+        let bytes = postcard::to_stdvec(self)?;
+        write_atomic(path, &bytes)
+            .map_err(|e| anyhow::anyhow!("checkpoint {}: {e}", path.display()))
+    }
+}
+
+/// A PPO run in progress.
+pub struct Ppo {
+    pub config: TrainConfig,
+    pub ppo: PpoConfig,
+    pub init: String,
+    pub net: Net,
+    pub adam: Adam,
+    pub critic: Critic,
+    pub critic_adam: Adam,
+    pub iteration: u64,
+    pub curve: Vec<PpoPoint>,
+    /// The rollouts of the last iteration (tests look at them).
+    pub last: Vec<Rollout>,
+    started: Instant,
+    seconds_before: f64,
+}
+
+impl std::fmt::Debug for Ppo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ppo")
+            .field("config", &self.config)
+            .field("ppo", &self.ppo)
+            .field("iteration", &self.iteration)
+            .finish_non_exhaustive()
+    }
+}
+
+/// A decision of the update: the rollout step with its advantage and return.
+struct Item<'a> {
+    step: &'a Step,
+    adv: f32,
+    ret: f32,
+}
+
+impl Ppo {
+    /// A new run from an imitation checkpoint (its configuration and weights).
+    pub fn from_imitation(c: Checkpoint, ppo: PpoConfig, init: String) -> anyhow::Result<Ppo> {
+        let net = Net::with_weights(c.config.spec()?, &c.weights)?;
+        let adam = Adam::new(ppo.lr, &net.params);
+        let critic = Critic::new(mix(c.config.seed, ppo.seed, 0xC417))?;
+        let critic_adam = Adam::new(ppo.critic_lr, &critic.params);
+        Ppo::with_state(
+            c.config,
+            ppo,
+            init,
+            net,
+            adam,
+            critic,
+            critic_adam,
+            0,
+            Vec::new(),
+        )
+    }
+
+    /// A run continued from its checkpoint: the same run.
+    pub fn resume(c: PpoCheckpoint) -> anyhow::Result<Ppo> {
+        let net = Net::with_weights(c.config.spec()?, &c.weights)?;
+        let critic = Critic::with_weights(&c.critic)?;
+        anyhow::ensure!(
+            c.adam.m.len() == net.params.len() && c.critic_adam.m.len() == critic.params.len(),
+            "checkpoint optimiser state does not fit the networks"
+        );
+        Ppo::with_state(
+            c.config,
+            c.ppo,
+            c.init,
+            net,
+            c.adam,
+            critic,
+            c.critic_adam,
+            c.iteration,
+            c.curve,
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn with_state(
+        config: TrainConfig,
+        ppo: PpoConfig,
+        init: String,
+        net: Net,
+        adam: Adam,
+        critic: Critic,
+        critic_adam: Adam,
+        iteration: u64,
+        curve: Vec<PpoPoint>,
+    ) -> anyhow::Result<Ppo> {
+        anyhow::ensure!(ppo.episodes > 0, "episodes must be >= 1");
+        anyhow::ensure!(ppo.minibatch > 0, "the minibatch must be >= 1");
+        let seconds_before = curve.last().map_or(0.0, |p| p.seconds);
+        Ok(Ppo {
+            config,
+            ppo,
+            init,
+            net,
+            adam,
+            critic,
+            critic_adam,
+            iteration,
+            curve,
+            last: Vec::new(),
+            started: Instant::now(),
+            seconds_before,
+        })
+    }
+
+    pub fn seconds(&self) -> f64 {
+        self.seconds_before + self.started.elapsed().as_secs_f64()
+    }
+
+    fn values(&self, steps: &[&Step]) -> anyhow::Result<Vec<f64>> {
+        let (t, r) = (self.config.tasks, self.config.robots as usize);
+        let mut out = Vec::with_capacity(steps.len());
+        for chunk in steps.chunks(256) {
+            let x = summaries(chunk, t, r)?;
+            let v = self.critic.forward(&x)?.to_vec1::<f32>()?;
+            out.extend(v.into_iter().map(f64::from));
+        }
+        Ok(out)
+    }
+
+    /// One iteration: rollouts, GAE, the update; returns its curve point.
+    pub fn iterate(&mut self) -> anyhow::Result<PpoPoint> {
+        let rollouts = rollouts(&self.net, &self.config, &self.ppo, self.iteration)?;
+        let completion = 100.0 * rollouts.iter().map(|r| r.completion).sum::<f64>()
+            / rollouts.len().max(1) as f64;
+        // Per-robot trajectories and their advantages.
+        let mut items: Vec<Item<'_>> = Vec::new();
+        for ro in &rollouts {
+            let robots = ro.steps.iter().map(|s| s.robot + 1).max().unwrap_or(0);
+            for k in 0..robots {
+                let traj: Vec<&Step> = ro.steps.iter().filter(|s| s.robot == k).collect();
+                if traj.is_empty() {
+                    continue;
+                }
+                let values = self.values(&traj)?;
+                let mut rewards = vec![0.0; traj.len()];
+                rewards[traj.len() - 1] = ro.completion;
+                let (adv, ret) = gae(&rewards, &values, self.ppo.gamma, self.ppo.lambda);
+                for (i, step) in traj.into_iter().enumerate() {
+                    items.push(Item {
+                        step,
+                        adv: adv[i] as f32,
+                        ret: ret[i] as f32,
+                    });
+                }
+            }
+        }
+        let (policy_loss, entropy, clip_fraction, policy_decisions) = self.update_policy(&items)?;
+        let value_loss = self.update_critic(&items)?;
+        let decisions = items.len();
+        drop(items);
+        self.iteration += 1;
+        self.last = rollouts;
+        let p = PpoPoint {
+            iteration: self.iteration,
+            completion,
+            policy_loss,
+            value_loss,
+            entropy,
+            clip_fraction,
+            decisions,
+            policy_decisions,
+            seconds: self.seconds(),
+        };
+        self.curve.push(p.clone());
+        Ok(p)
+    }
+
+    /// Seeded shuffle of 0..n for pass `pass` of this iteration.
+    fn order(&self, n: usize, pass: u64) -> Vec<usize> {
+        let mut v: Vec<usize> = (0..n).collect();
+        for i in (1..n).rev() {
+            let j = (mix(self.ppo.seed, self.iteration, pass * 1_000_003 + i as u64)
+                % (i as u64 + 1)) as usize;
+            v.swap(i, j);
+        }
+        v
+    }
+
+    /// The clipped-objective epochs; returns the mean policy loss, mean entropy, clip
+    /// fraction and the number of decisions used.
+    fn update_policy(&mut self, items: &[Item<'_>]) -> anyhow::Result<(f64, f64, f64, usize)> {
+        let used: Vec<&Item<'_>> = items.iter().filter(|i| i.step.explored).collect();
+        if used.is_empty() {
+            return Ok((f64::NAN, f64::NAN, f64::NAN, 0));
+        }
+        let n = used.len() as f64;
+        let mean = used.iter().map(|i| f64::from(i.adv)).sum::<f64>() / n;
+        let var = used
+            .iter()
+            .map(|i| (f64::from(i.adv) - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        let sd = var.sqrt() + 1e-8;
+        let (t, r) = (self.config.tasks, self.config.robots as usize);
+        let dev = &Device::Cpu;
+        let (mut loss_sum, mut ent_sum, mut count) = (0.0, 0.0, 0usize);
+        let (mut clipped, mut ratios) = (0usize, 0usize);
+        for epoch in 0..self.ppo.epochs as u64 {
+            let order = self.order(used.len(), epoch);
+            for chunk in order.chunks(self.ppo.minibatch) {
+                let picked: Vec<&Item<'_>> = chunk.iter().map(|&i| used[i]).collect();
+                let samples: Vec<&Sample> = picked.iter().map(|i| &i.step.sample).collect();
+                let b = batch(&samples, t, r)?;
+                let out = self.net.forward(&b.inputs)?;
+                let (logp, ent) = match self.net.kind {
+                    Kind::Direct => {
+                        let scores = output(&out, "scores")?;
+                        let logp = scores.gather(&b.choice, 1)?.squeeze(1)?;
+                        let am = b
+                            .inputs
+                            .get("action_mask")
+                            .ok_or_else(|| anyhow::anyhow!("no action_mask"))?;
+                        let ent = (scores.exp()? * &scores)?.mul(am)?.sum(1)?.neg()?;
+                        (logp, ent)
+                    }
+                    Kind::Incentive => lognormal_terms(
+                        &output(&out, "weight_mean")?,
+                        &output(&out, "weight_std")?,
+                        &b.edges,
+                        &b.edge_mask,
+                    )?,
+                };
+                let old: Vec<f32> = picked.iter().map(|i| i.step.old_logp).collect();
+                let adv: Vec<f32> = picked
+                    .iter()
+                    .map(|i| ((f64::from(i.adv) - mean) / sd) as f32)
+                    .collect();
+                let old = Tensor::from_vec(old, picked.len(), dev)?;
+                let adv = Tensor::from_vec(adv, picked.len(), dev)?;
+                let ratio = (logp - old)?.clamp(-20.0f32, 20.0f32)?.exp()?;
+                let c = self.ppo.clip as f32;
+                for x in ratio.to_vec1::<f32>()? {
+                    clipped += usize::from((x - 1.0).abs() > c);
+                    ratios += 1;
+                }
+                let s1 = (&ratio * &adv)?;
+                let s2 = (ratio.clamp(1.0 - c, 1.0 + c)? * &adv)?;
+                let pl = s1.minimum(&s2)?.mean_all()?.neg()?;
+                let em = ent.mean_all()?;
+                let loss = (&pl - (&em * self.ppo.entropy)?)?;
+                let grads = loss.backward()?;
+                self.adam.step(&self.net.params, &grads)?;
+                loss_sum += f64::from(pl.to_scalar::<f32>()?);
+                ent_sum += f64::from(em.to_scalar::<f32>()?);
+                count += 1;
+            }
+        }
+        let c = count.max(1) as f64;
+        let cf = clipped as f64 / ratios.max(1) as f64;
+        Ok((loss_sum / c, ent_sum / c, cf, used.len()))
+    }
+
+    /// The critic's regression onto the returns; returns its mean loss.
+    fn update_critic(&mut self, items: &[Item<'_>]) -> anyhow::Result<f64> {
+        let (t, r) = (self.config.tasks, self.config.robots as usize);
+        let (mut sum, mut count) = (0.0, 0usize);
+        for epoch in 0..self.ppo.epochs as u64 {
+            let order = self.order(items.len(), 1_000 + epoch);
+            for chunk in order.chunks(self.ppo.minibatch) {
+                let steps: Vec<&Step> = chunk.iter().map(|&i| items[i].step).collect();
+                let x = summaries(&steps, t, r)?;
+                let ret: Vec<f32> = chunk.iter().map(|&i| items[i].ret).collect();
+                let ret = Tensor::from_vec(ret, chunk.len(), &Device::Cpu)?;
+                let l = (self.critic.forward(&x)? - ret)?.sqr()?.mean_all()?;
+                let grads = l.backward()?;
+                self.critic_adam.step(&self.critic.params, &grads)?;
+                sum += f64::from(l.to_scalar::<f32>()?);
+                count += 1;
+            }
+        }
+        Ok(sum / count.max(1) as f64)
+    }
+
+    pub fn checkpoint(&self) -> anyhow::Result<PpoCheckpoint> {
+        Ok(PpoCheckpoint {
+            format: PPO_CHECKPOINT_FORMAT.to_string(),
+            config: self.config.clone(),
+            ppo: self.ppo.clone(),
+            init: self.init.clone(),
+            iteration: self.iteration,
+            weights: self.net.weights()?,
+            adam: self.adam.clone(),
+            critic: self.critic.weights()?,
+            critic_adam: self.critic_adam.clone(),
+            curve: self.curve.clone(),
+        })
+    }
+}
+
+/// The critic inputs of `steps`: [B, SUMMARY].
+fn summaries(steps: &[&Step], t: usize, r: usize) -> candle_core::Result<Tensor> {
+    let data: Vec<f32> = steps
+        .iter()
+        .flat_map(|s| summary(&s.sample, t, r))
+        .collect();
+    Tensor::from_vec(data, (steps.len(), SUMMARY), &Device::Cpu)
+}
+
+/// The PPO curve as CSV.
+pub fn curve_csv(curve: &[PpoPoint]) -> String {
+    let mut s = String::from(
+        "iteration,rollout_completion,policy_loss,value_loss,entropy,clip_fraction,decisions,\
+         policy_decisions,seconds\n",
+    );
+    for p in curve {
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{:.3}\n",
+            p.iteration,
+            p.completion,
+            p.policy_loss,
+            p.value_loss,
+            p.entropy,
+            p.clip_fraction,
+            p.decisions,
+            p.policy_decisions,
+            p.seconds
+        ));
+    }
+    s
+}

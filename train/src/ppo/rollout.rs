@@ -1,0 +1,342 @@
+//! Seeded rollouts: every robot runs the current network; one episode per scenario.
+
+use super::{PpoConfig, ROLLOUT_SEED};
+use crate::backend::Net;
+use crate::data::{batch, fixed_contract, Sample};
+use crate::imitate::TrainConfig;
+use candle_core::{Device, Tensor};
+use mrta_common::decision::{expert_edge, Expert, Policy, View, Workspace};
+use mrta_common::env::Env;
+use mrta_common::local;
+use mrta_common::rng::{StableRng, Stream};
+use mrta_common::robot::RobotBrain;
+use mrta_policy::contract::{Contract, Input, Kind};
+use mrta_policy::features::Features;
+use mrta_policy::onnx_policy::lognormal;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+/// splitmix64 of three words.
+pub(crate) fn mix(a: u64, b: u64, c: u64) -> u64 {
+    let mut z = a ^ b.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ c.wrapping_mul(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// One recorded decision of a rollout.
+#[derive(Clone, Debug)]
+pub struct Step {
+    pub robot: u32,
+    /// Inputs; direct: `choice` is the drawn entry; incentive: `edges` the weights used on the
+    /// fed feasible edges (`edge_mask`), in the network's scale.
+    pub sample: Sample,
+    /// Whether the decision enters the policy loss (direct: always; incentive: explored).
+    pub explored: bool,
+    /// Log-probability of the action under the rollout's network.
+    pub old_logp: f32,
+}
+
+/// One rollout episode: its decisions in order and its completion rate (0..1).
+#[derive(Clone, Debug)]
+pub struct Rollout {
+    pub scenario_seed: u64,
+    pub steps: Vec<Step>,
+    pub completion: f64,
+}
+
+/// The inputs of a decision, in [`Input::ALL`] order (batch 1, flattened), as `data::Recorder`.
+pub(crate) fn inputs_of(f: &Features, view: &View<'_>, ws: &Workspace) -> Vec<Vec<f32>> {
+    Input::ALL
+        .iter()
+        .map(|&input| {
+            let mut v = vec![0.0; f.len(input)];
+            f.fill(input, view, ws, &mut v);
+            v
+        })
+        .collect()
+}
+
+/// The sum over the masked edges of the LogNormal log-density of `w` ([B, R, T] each; mean
+/// and std of the LogNormal itself), and the mean LogNormal entropy per masked edge: [B] each.
+pub fn lognormal_terms(
+    mean: &Tensor,
+    std: &Tensor,
+    w: &Tensor,
+    mask: &Tensor,
+) -> candle_core::Result<(Tensor, Tensor)> {
+    let half_ln_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+    let s2 = ((std / mean)?.sqr()? + 1.0)?.log()?.maximum(1e-6)?;
+    let mu = (mean.log()? - (&s2 * 0.5)?)?;
+    let lw = w.maximum(1e-12)?.log()?;
+    let z = (&lw - &mu)?.sqr()?.broadcast_div(&(&s2 * 2.0)?)?;
+    let logpdf = (((lw.neg()? - (s2.log()? * 0.5)?)? - half_ln_2pi)? - z)?;
+    let logp = (logpdf * mask)?.sum((1, 2))?;
+    let ent = ((mu + (s2.log()? * 0.5)?)? + (0.5 + half_ln_2pi))?;
+    let n = mask.sum((1, 2))?.maximum(1.0)?;
+    let ent = (ent * mask)?.sum((1, 2))?.broadcast_div(&n)?;
+    Ok((logp, ent))
+}
+
+/// The rollout policy of one robot: decides with the network, records each decision.
+pub(crate) struct Actor {
+    contract: Contract,
+    features: Features,
+    net: Arc<Mutex<Net>>,
+    sink: Arc<Mutex<Vec<Step>>>,
+    rng: StableRng,
+    robot: u32,
+    epsilon: f64,
+    weights: Vec<f64>,
+    row_map: Vec<usize>,
+    col_map: Vec<usize>,
+    fallbacks: u64,
+}
+
+pub(crate) fn one(
+    inputs: &[Vec<f32>],
+    t: usize,
+    r: usize,
+) -> anyhow::Result<HashMap<&'static str, Tensor>> {
+    let s = Sample {
+        inputs: inputs.to_vec(),
+        edges: vec![0.0; r * t],
+        edge_mask: vec![0.0; r * t],
+        choice: 0,
+    };
+    Ok(batch(&[&s], t, r)?.inputs)
+}
+
+pub(crate) fn output(out: &HashMap<String, Tensor>, name: &str) -> anyhow::Result<Tensor> {
+    out.get(name)
+        .cloned()
+        .ok_or_else(|| anyhow::anyhow!("the network has no output {name}"))
+}
+
+impl Actor {
+    fn forward(&self, inputs: &[Vec<f32>]) -> anyhow::Result<HashMap<String, Tensor>> {
+        let (t, r) = (self.features.t, self.features.r);
+        let b = one(inputs, t, r)?;
+        let mut net = self
+            .net
+            .lock()
+            .map_err(|_| anyhow::anyhow!("rollout network lock poisoned"))?;
+        net.forward(&b)
+    }
+
+    fn record(&self, step: Step) {
+        if let Ok(mut sink) = self.sink.lock() {
+            sink.push(step);
+        }
+    }
+
+    fn direct(&mut self, view: &View<'_>, ws: &mut Workspace) -> anyhow::Result<Option<u32>> {
+        let inputs = inputs_of(&self.features, view, ws);
+        let out = self.forward(&inputs)?;
+        let scores = output(&out, "scores")?.flatten_all()?.to_vec1::<f32>()?;
+        let cols = &self.features.task_cols;
+        let allowed = |e: usize| e == 0 || ws.feasible.binary_search(&ws.open[cols[e - 1]]).is_ok();
+        let top = (0..=cols.len())
+            .filter(|&e| allowed(e))
+            .map(|e| f64::from(scores[e]))
+            .fold(f64::NEG_INFINITY, f64::max);
+        anyhow::ensure!(top.is_finite(), "scores of the allowed entries not finite");
+        let total: f64 = (0..=cols.len())
+            .filter(|&e| allowed(e))
+            .map(|e| (f64::from(scores[e]) - top).exp())
+            .sum();
+        let mut u = self.rng.unit() * total;
+        let mut best = 0;
+        for e in (0..=cols.len()).filter(|&e| allowed(e)) {
+            let p = (f64::from(scores[e]) - top).exp();
+            best = e;
+            if u < p {
+                break;
+            }
+            u -= p;
+        }
+        let (t, r) = (self.features.t, self.features.r);
+        self.record(Step {
+            robot: self.robot,
+            sample: Sample {
+                inputs,
+                edges: vec![0.0; r * t],
+                edge_mask: vec![0.0; r * t],
+                choice: best as u32,
+            },
+            explored: true,
+            old_logp: scores[best],
+        });
+        Ok((best > 0).then(|| ws.open[cols[best - 1]]))
+    }
+
+    fn incentive(&mut self, view: &View<'_>, ws: &mut Workspace) -> anyhow::Result<Option<u32>> {
+        let inputs = inputs_of(&self.features, view, ws);
+        let out = self.forward(&inputs)?;
+        let mean_t = output(&out, "weight_mean")?;
+        let std_t = output(&out, "weight_std")?;
+        let mean = mean_t.flatten_all()?.to_vec1::<f32>()?;
+        let std = std_t.flatten_all()?.to_vec1::<f32>()?;
+        let explore = self.rng.unit() < self.epsilon;
+        let (t, r) = (self.features.t, self.features.r);
+        self.weights.clear();
+        self.weights.resize(r * t, f64::NAN);
+        let mut edges = vec![0.0f32; r * t];
+        let mut mask = vec![0.0f32; r * t];
+        for (a, &ri) in self.features.robot_rows.iter().enumerate() {
+            let row = &ws.rows[ri];
+            for (b, &c) in self.features.task_cols.iter().enumerate() {
+                if expert_edge(view.env, row, ws.open[c]).is_none() {
+                    continue;
+                }
+                let k = a * t + b;
+                let m = f64::from(mean[k]);
+                anyhow::ensure!(m.is_finite() && m > 0.0, "weight_mean {m}");
+                let w = if explore {
+                    let s = f64::from(std[k]);
+                    anyhow::ensure!(s.is_finite() && s >= 0.0, "weight_std {s}");
+                    lognormal(&mut self.rng, m, s)
+                } else {
+                    m
+                };
+                anyhow::ensure!(w.is_finite() && w > 0.0, "weight {w}");
+                self.weights[k] = w;
+                edges[k] = w as f32;
+                mask[k] = 1.0;
+            }
+        }
+        let old_logp = if explore {
+            let dev = &Device::Cpu;
+            let w = Tensor::from_slice(&edges, (1, r, t), dev)?;
+            let m = Tensor::from_slice(&mask, (1, r, t), dev)?;
+            let (lp, _) = lognormal_terms(&mean_t.detach(), &std_t.detach(), &w, &m)?;
+            lp.to_vec1::<f32>()?[0]
+        } else {
+            0.0
+        };
+        self.record(Step {
+            robot: self.robot,
+            sample: Sample {
+                inputs,
+                edges,
+                edge_mask: mask,
+                choice: 0,
+            },
+            explored: explore,
+            old_logp,
+        });
+        // The crop and the matching, exactly as onnx_policy.
+        Ok(self.features.match_on(
+            view,
+            ws,
+            &self.weights,
+            &mut self.row_map,
+            &mut self.col_map,
+        ))
+    }
+}
+
+impl Policy for Actor {
+    fn name(&self) -> &str {
+        "ppo-rollout"
+    }
+
+    fn choose(&mut self, view: &View<'_>, ws: &mut Workspace) -> Option<u32> {
+        if ws.feasible.is_empty() {
+            return None;
+        }
+        ws.build_rows(view);
+        if !ws.own_row {
+            return None;
+        }
+        self.features.select(&self.contract, view, ws);
+        let r = match self.contract.kind {
+            Kind::Incentive => self.incentive(view, ws),
+            Kind::Direct => self.direct(view, ws),
+        };
+        match r {
+            Ok(choice) => choice,
+            Err(e) => {
+                self.fallbacks += 1;
+                tracing::warn!(
+                    robot = self.robot,
+                    "rollout decision falls back to the expert: {e:#}"
+                );
+                ws.prepare(view);
+                Expert.choose(view, ws)
+            }
+        }
+    }
+
+    fn fallbacks(&self) -> u64 {
+        self.fallbacks
+    }
+}
+
+/// The rollouts of `iteration`: `ppo.episodes` episodes with every robot on `net`.
+pub fn rollouts(
+    net: &Net,
+    config: &TrainConfig,
+    ppo: &PpoConfig,
+    iteration: u64,
+) -> anyhow::Result<Vec<Rollout>> {
+    let shared = Arc::new(Mutex::new(Net::with_weights(net.spec, &net.weights()?)?));
+    let preset = config.preset()?;
+    let (t, r) = (config.tasks, config.robots as usize);
+    let mut out = Vec::with_capacity(ppo.episodes);
+    for e in 0..ppo.episodes as u64 {
+        let scenario_seed = ROLLOUT_SEED + iteration * ppo.episodes as u64 + e;
+        let scenario = preset.generate(config.tasks, config.robots, scenario_seed);
+        let env = Env::new(&scenario);
+        let sink = Arc::new(Mutex::new(Vec::new()));
+        let draw_seed = mix(ppo.seed, scenario_seed, 0x50_50_4F);
+        let brains = (0..env.robots)
+            .map(|k| {
+                let p: Box<dyn Policy> = Box::new(Actor {
+                    contract: fixed_contract(net.kind, t, r),
+                    features: Features::with_capacity(r, t),
+                    net: shared.clone(),
+                    sink: sink.clone(),
+                    rng: StableRng::new(draw_seed, Stream::Robot(k)),
+                    robot: k,
+                    epsilon: ppo.epsilon,
+                    weights: Vec::new(),
+                    row_map: Vec::new(),
+                    col_map: Vec::new(),
+                    fallbacks: 0,
+                });
+                RobotBrain::new(&env, k, p)
+            })
+            .collect();
+        let episode = local::run(&env, brains, &mut local::Quiet);
+        let done = episode.world.done_at.iter().filter(|d| d.is_some()).count();
+        let completion = done as f64 / episode.world.done_at.len().max(1) as f64;
+        let steps = match sink.lock() {
+            Ok(mut v) => std::mem::take(&mut *v),
+            Err(_) => anyhow::bail!("rollout sink lock poisoned"),
+        };
+        out.push(Rollout {
+            scenario_seed,
+            steps,
+            completion,
+        });
+    }
+    Ok(out)
+}
+
+/// Generalised advantage estimation over one trajectory that ends after its last step:
+/// `delta_t = r_t + gamma V_{t+1} - V_t` (V after the end = 0), `A_t = delta_t + gamma lambda
+/// A_{t+1}`. Returns the advantages and the returns `A_t + V_t`.
+pub fn gae(rewards: &[f64], values: &[f64], gamma: f64, lambda: f64) -> (Vec<f64>, Vec<f64>) {
+    let n = rewards.len();
+    let mut adv = vec![0.0; n];
+    let mut next_adv = 0.0;
+    for i in (0..n).rev() {
+        let next_v = if i + 1 < n { values[i + 1] } else { 0.0 };
+        let delta = rewards[i] + gamma * next_v - values[i];
+        next_adv = delta + gamma * lambda * next_adv;
+        adv[i] = next_adv;
+    }
+    let ret = adv.iter().zip(values).map(|(a, v)| a + v).collect();
+    (adv, ret)
+}

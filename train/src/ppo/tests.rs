@@ -1,0 +1,259 @@
+use super::*;
+use mrta_policy::arch::Hyper;
+
+fn init(arch: &str) -> Checkpoint {
+    let config = TrainConfig {
+        arch: arch.into(),
+        hyper: Hyper {
+            hidden: 16,
+            heads: 4,
+            layers: 1,
+            ..Hyper::PAPER
+        },
+        preset: "bigcam".into(),
+        tasks: 20,
+        robots: 3,
+        scenarios: 1,
+        validation: 0,
+        batch: 16,
+        lr: 1e-3,
+        seed: 3,
+    };
+    let net = Net::new(config.spec().expect("spec")).expect("net");
+    Checkpoint {
+        format: crate::imitate::CHECKPOINT_FORMAT.into(),
+        step: 0,
+        weights: net.weights().expect("w"),
+        adam: Adam::new(1e-3, &net.params),
+        curve: Vec::new(),
+        config,
+    }
+}
+
+fn ppo() -> PpoConfig {
+    PpoConfig {
+        episodes: 2,
+        epochs: 2,
+        minibatch: 16,
+        lr: 1e-3,
+        // Every incentive decision explores, so the short test has policy-loss decisions.
+        epsilon: 1.0,
+        seed: 11,
+        ..PpoConfig::default()
+    }
+}
+
+fn run(arch: &str, iterations: usize) -> Ppo {
+    let mut p = Ppo::from_imitation(init(arch), ppo(), "test".into()).expect("ppo");
+    for _ in 0..iterations {
+        p.iterate().expect("iterate");
+    }
+    p
+}
+
+#[test]
+fn the_same_seed_gives_the_same_rollouts_and_weights() {
+    for arch in ["bigcam", "capam"] {
+        let (a, b) = (run(arch, 2), run(arch, 2));
+        assert!(!a.last.is_empty() && !a.last[0].steps.is_empty());
+        assert_eq!(
+            format!("{:?}", a.last),
+            format!("{:?}", b.last),
+            "{arch} rollouts"
+        );
+        assert_eq!(a.net.weights().expect("w"), b.net.weights().expect("w"));
+        assert_eq!(
+            a.critic.weights().expect("w"),
+            b.critic.weights().expect("w")
+        );
+        assert_eq!(a.curve.len(), 2);
+    }
+}
+
+#[test]
+fn resume_continues_the_same_run() {
+    let straight = run("capam", 2);
+    let first = run("capam", 1);
+    let dir = tempfile::tempdir().expect("dir");
+    let path = dir.path().join("ppo.ckpt");
+    first.checkpoint().expect("ckpt").save(&path).expect("save");
+    let mut resumed = Ppo::resume(PpoCheckpoint::load(&path).expect("load")).expect("resume");
+    resumed.iterate().expect("iterate");
+    assert_eq!(resumed.iteration, 2);
+    assert_eq!(
+        straight.net.weights().expect("w"),
+        resumed.net.weights().expect("w")
+    );
+    assert_eq!(straight.adam.m, resumed.adam.m);
+    assert_eq!(
+        straight.critic.weights().expect("w"),
+        resumed.critic.weights().expect("w")
+    );
+}
+
+#[test]
+fn gae_matches_the_hand_computation() {
+    // Three decisions, reward 0.5 at the end, gamma 1, lambda 0.5.
+    let (adv, ret) = gae(&[0.0, 0.0, 0.5], &[0.2, 0.3, 0.4], 1.0, 0.5);
+    // delta = [0.3 - 0.2, 0.4 - 0.3, 0.5 - 0.4] = [0.1, 0.1, 0.1]
+    // A2 = 0.1; A1 = 0.1 + 0.5 * 0.1 = 0.15; A0 = 0.1 + 0.5 * 0.15 = 0.175
+    let want = [0.175, 0.15, 0.1];
+    for (a, w) in adv.iter().zip(want) {
+        assert!((a - w).abs() < 1e-12, "{adv:?}");
+    }
+    for (r, w) in ret.iter().zip([0.375, 0.45, 0.5]) {
+        assert!((r - w).abs() < 1e-12, "{ret:?}");
+    }
+    // gamma 0.99, lambda 0.95, two steps: delta1 = 1 - 0.5, delta0 = 0.99 * 0.5 - 0.25.
+    let (adv, _) = gae(&[0.0, 1.0], &[0.25, 0.5], 0.99, 0.95);
+    let a1 = 0.5;
+    let a0 = (0.99 * 0.5 - 0.25) + 0.99 * 0.95 * a1;
+    assert!(
+        (adv[1] - a1).abs() < 1e-12 && (adv[0] - a0).abs() < 1e-12,
+        "{adv:?}"
+    );
+}
+
+#[test]
+fn an_update_changes_the_weights_and_the_export_runs_an_episode() {
+    for arch in ["bigcam", "capam"] {
+        let before = init(arch).weights;
+        let p = run(arch, 1);
+        assert!(p.curve[0].policy_decisions > 0, "{arch}: {:?}", p.curve[0]);
+        assert_ne!(
+            before,
+            p.net.weights().expect("w"),
+            "{arch}: weights unchanged"
+        );
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join(format!("{arch}.onnx"));
+        mrta_policy::writer::write(&p.net.export().expect("export"), &path).expect("write");
+        let held_out = crate::data::scenarios(mrta_common::preset::Preset::Bigcam, 20, 3, 77, 1);
+        let stats = crate::eval::evaluate(&path.to_string_lossy(), &held_out, 0)
+            .expect("the exported file is accepted as a policy");
+        assert_eq!(stats.scenarios, 1);
+        assert!(stats.mean.is_finite());
+    }
+}
+
+#[test]
+fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
+    use crate::cli::{Method, TrainArgs};
+    let dir = tempfile::tempdir().expect("dir");
+    let init_path = dir.path().join("init.ckpt");
+    init("capam").save(&init_path).expect("save");
+    let out = dir.path().join("ppo.onnx");
+    let mut args = TrainArgs {
+        method: Method::Ppo,
+        kind: None,
+        arch: None,
+        preset: "bigcam".into(),
+        tasks: 20,
+        robots: 3,
+        steps: 0,
+        out: out.clone(),
+        resume: None,
+        scenarios: 1,
+        validation: 0,
+        eval: 1,
+        batch: 16,
+        lr: None,
+        seed: 5,
+        hidden: 16,
+        layers: 1,
+        log_every: 1,
+        checkpoint_every: 1,
+        keep_checkpoints: false,
+        init: Some(init_path),
+        iterations: 1,
+        episodes: 1,
+        epsilon: 0.2,
+        epochs: 1,
+        entropy: 0.01,
+    };
+    let report = crate::cli::run(&args, "mrta train --method ppo").expect("ppo run");
+    assert_eq!(report.steps, 1);
+    assert_eq!(report.evaluation.len(), 3);
+    let bytes = std::fs::read(&out).expect("policy file");
+    let model = mrta_policy::LoadedModel::from_bytes(&bytes, "ppo").expect("contract");
+    let meta = |k: &str| {
+        model
+            .contract
+            .metadata
+            .iter()
+            .find(|(key, _)| key == k)
+            .map(|(_, v)| v.clone())
+    };
+    assert_eq!(meta("mrta.train.method").as_deref(), Some("ppo"));
+    assert_eq!(meta("mrta.train.iterations").as_deref(), Some("1"));
+    assert!(meta("mrta.train.held_out").is_some());
+    let csv = std::fs::read_to_string(dir.path().join("ppo.curve.csv")).expect("curve");
+    assert_eq!(csv.lines().count(), 2, "{csv}");
+    // --resume continues to --iterations 2 from the run's checkpoint.
+    args.resume = Some(dir.path().join("ppo.ckpt"));
+    args.iterations = 2;
+    args.eval = 0;
+    let report = crate::cli::run(&args, "mrta train --method ppo --resume").expect("resume");
+    assert_eq!(report.steps, 2);
+}
+
+#[test]
+fn the_loss_log_prob_at_the_rollout_weights_is_the_rollouts() {
+    for arch in ["bigcam", "capam"] {
+        let mut p = Ppo::from_imitation(init(arch), ppo(), "test".into()).expect("ppo");
+        let ro = rollouts(&p.net, &p.config, &p.ppo, 0).expect("rollouts");
+        let steps: Vec<&Step> = ro
+            .iter()
+            .flat_map(|r| r.steps.iter())
+            .filter(|s| s.explored)
+            .collect();
+        assert!(!steps.is_empty());
+        let samples: Vec<&Sample> = steps.iter().map(|s| &s.sample).collect();
+        let b = batch(&samples, 20, 3).expect("batch");
+        let out = p.net.forward(&b.inputs).expect("forward");
+        let logp = match p.net.kind {
+            Kind::Direct => output(&out, "scores")
+                .expect("scores")
+                .gather(&b.choice, 1)
+                .expect("gather")
+                .squeeze(1)
+                .expect("squeeze"),
+            Kind::Incentive => {
+                lognormal_terms(
+                    &output(&out, "weight_mean").expect("m"),
+                    &output(&out, "weight_std").expect("s"),
+                    &b.edges,
+                    &b.edge_mask,
+                )
+                .expect("terms")
+                .0
+            }
+        };
+        let logp = logp.to_vec1::<f32>().expect("v");
+        for (s, l) in steps.iter().zip(&logp) {
+            let tol = 1e-3 * (1.0 + s.old_logp.abs());
+            assert!(
+                (s.old_logp - l).abs() < tol,
+                "{arch}: rollout log-prob {} vs batch {l}",
+                s.old_logp
+            );
+        }
+    }
+}
+
+#[test]
+fn lognormal_terms_match_the_closed_form() {
+    let dev = &Device::Cpu;
+    let (m, s, w) = (0.5f64, 0.1f64, 0.6f64);
+    let t = |v: f64| Tensor::from_vec(vec![v as f32], (1, 1, 1), dev).expect("t");
+    let (lp, ent) = lognormal_terms(&t(m), &t(s), &t(w), &t(1.0)).expect("terms");
+    let s2 = (1.0 + (s / m).powi(2)).ln();
+    let mu = m.ln() - 0.5 * s2;
+    let want =
+        -w.ln() - 0.5 * (2.0 * std::f64::consts::PI * s2).ln() - (w.ln() - mu).powi(2) / (2.0 * s2);
+    let got = f64::from(lp.to_vec1::<f32>().expect("v")[0]);
+    assert!((got - want).abs() < 1e-4, "{got} vs {want}");
+    let want_ent = mu + 0.5 + 0.5 * (2.0 * std::f64::consts::PI * s2).ln();
+    let got_ent = f64::from(ent.to_vec1::<f32>().expect("v")[0]);
+    assert!((got_ent - want_ent).abs() < 1e-4, "{got_ent} vs {want_ent}");
+}
