@@ -147,3 +147,25 @@ fn bad_training_inputs_are_refused_naming_them() {
     assert!(err.contains("broken.ckpt"), "{err}");
     assert!(!out.exists(), "a refused run wrote its output");
 }
+
+#[test]
+fn ppo_never_overwrites_its_init_checkpoint_however_spelled() {
+    let dir = tempfile::tempdir().expect("dir");
+    let init = dir.path().join("p.ckpt");
+    std::fs::write(&init, b"the imitation run").expect("write");
+    // --out p.onnx would put its checkpoint at p.ckpt: the --init file, spelled "./p.ckpt".
+    let run = Command::new(MRTA)
+        .current_dir(dir.path())
+        .args([
+            "train", "--method", "ppo", "--init", "./p.ckpt", "--out", "p.onnx",
+        ])
+        .output()
+        .expect("the mrta binary starts");
+    assert_eq!(run.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        err.contains("would overwrite the --init checkpoint"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&init).expect("read"), b"the imitation run");
+}

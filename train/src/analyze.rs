@@ -13,7 +13,7 @@
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use mrta_policy::contract::{Input, Kind};
+use mrta_policy::contract::{Input, Kind, TASK_FEATURES};
 
 use crate::backend::Net;
 use crate::data::{self, batch, Sample};
@@ -66,19 +66,24 @@ pub fn state_distance(s: &Sample, mean: &[f32], t: usize, r: usize) -> Option<f6
         }
         let norm = |w: Vec<f64>| {
             let z: f64 = w.iter().sum();
-            w.into_iter().map(|x| x / z).collect::<Vec<f64>>()
+            (z > 0.0 && z.is_finite()).then(|| w.into_iter().map(|x| x / z).collect::<Vec<f64>>())
         };
-        let p = norm(cols.iter().map(|&b| f64::from(mean[a * t + b])).collect());
-        let q = norm(
-            cols.iter()
-                .map(|&b| f64::from(s.edges[a * t + b]))
-                .collect(),
-        );
+        // A row whose weights are all zero has no distribution to compare: skipped.
+        let (Some(p), Some(q)) = (
+            norm(cols.iter().map(|&b| f64::from(mean[a * t + b])).collect()),
+            norm(
+                cols.iter()
+                    .map(|&b| f64::from(s.edges[a * t + b]))
+                    .collect(),
+            ),
+        ) else {
+            continue;
+        };
         let mut cost = Vec::with_capacity(cols.len() * cols.len());
         for &i in &cols {
             for &j in &cols {
-                let dx = f64::from(tf[4 * i] - tf[4 * j]);
-                let dy = f64::from(tf[4 * i + 1] - tf[4 * j + 1]);
+                let dx = f64::from(tf[TASK_FEATURES * i] - tf[TASK_FEATURES * j]);
+                let dy = f64::from(tf[TASK_FEATURES * i + 1] - tf[TASK_FEATURES * j + 1]);
                 cost.push((dx * dx + dy * dy).sqrt());
             }
         }

@@ -339,15 +339,34 @@ fn evaluate_and_write(
     out: &Path,
     eval: usize,
 ) -> anyhow::Result<Vec<Stats>> {
+    // The evaluation runs the file as a policy: a temporary copy, removed on every path.
     let tmp = sibling(out, "eval.onnx");
     write_atomic(&tmp, &encode(&model))?;
+    let evaluation = held_out_evaluation(&tmp, c, out, eval);
+    std::fs::remove_file(&tmp).ok();
+    let evaluation = evaluation?;
+    if !evaluation.is_empty() {
+        let card = serde_json::to_string(&evaluation)?;
+        set_meta(&mut model, "mrta.train.held_out", &card);
+    }
+    write_atomic(out, &encode(&model))?;
+    Ok(evaluation)
+}
+
+/// The policy file `file` (to be written as `out`), the expert and Feas-Rnd on `eval` held-out
+/// scenarios.
+fn held_out_evaluation(
+    file: &Path,
+    c: &TrainConfig,
+    out: &Path,
+    eval: usize,
+) -> anyhow::Result<Vec<Stats>> {
     let mut evaluation = Vec::new();
     if eval > 0 {
         eprintln!("held-out evaluation on {eval} unseen scenarios");
         let preset = c.preset()?;
         let held_out = data::scenarios(preset, c.tasks, c.robots, HELD_OUT_SEED, eval);
-        let file = tmp.to_string_lossy().to_string();
-        let mut ours = evaluate(&file, &held_out, 0)?;
+        let mut ours = evaluate(&file.to_string_lossy(), &held_out, 0)?;
         ours.policy = out.display().to_string();
         evaluation.push(ours);
         evaluation.push(evaluate("expert", &held_out, 0)?);
@@ -355,11 +374,7 @@ fn evaluate_and_write(
         for s in &evaluation {
             eprintln!("  {s}");
         }
-        let card = serde_json::to_string(&evaluation)?;
-        set_meta(&mut model, "mrta.train.held_out", &card);
     }
-    std::fs::remove_file(&tmp).ok();
-    write_atomic(out, &encode(&model))?;
     Ok(evaluation)
 }
 
@@ -383,8 +398,18 @@ fn run_ppo(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             Ppo::resume(c)?
         }
         (None, Some(path)) => {
+            // Compared as files, not as spellings (`./a.ckpt` is `a.ckpt`).
+            let same = |a: &Path, b: &Path| {
+                let full = |p: &Path| {
+                    let dir = p.parent().filter(|d| !d.as_os_str().is_empty());
+                    let dir =
+                        dir.map_or_else(|| Path::new(".").canonicalize(), |d| d.canonicalize());
+                    dir.map(|d| d.join(p.file_name().unwrap_or_default())).ok()
+                };
+                a == b || (full(a).is_some() && full(a) == full(b))
+            };
             anyhow::ensure!(
-                ckpt != *path,
+                !same(&ckpt, path),
                 "--out {} would overwrite the --init checkpoint {}: choose another --out",
                 args.out.display(),
                 path.display()

@@ -7,7 +7,9 @@ use mrta_common::scenario::Scenario;
 use mrta_policy::{PolicySpec, Sampling};
 use serde::{Deserialize, Serialize};
 
-/// First seed of the held-out scenarios: far from the training (0..) and validation seeds.
+/// First seed of the held-out scenarios: far from the training (0..) and validation seeds
+/// (`mrta train` refuses counts that would make the ranges meet; PPO rollouts start at
+/// 2 000 000, so at most 1 000 000 held-out scenarios stay apart from them).
 pub const HELD_OUT_SEED: u64 = 1_000_000;
 /// First seed of the validation scenarios (loss curve).
 pub const VALIDATION_SEED: u64 = 500_000;

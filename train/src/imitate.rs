@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::adam::Adam;
 use crate::backend::Net;
 use crate::data::{self, batch, Sample};
-use crate::eval::VALIDATION_SEED;
+use crate::eval::{HELD_OUT_SEED, VALIDATION_SEED};
 use crate::plot::write_atomic;
 
 /// Everything that defines a training run (kept in its checkpoints).
@@ -239,6 +239,14 @@ impl Trainer {
     ) -> anyhow::Result<Trainer> {
         anyhow::ensure!(config.batch > 0, "batch must be >= 1");
         anyhow::ensure!(config.scenarios > 0, "scenarios must be >= 1");
+        // The seed ranges of training, validation and held-out scenarios must stay apart.
+        anyhow::ensure!(
+            config.scenarios as u64 <= VALIDATION_SEED
+                && config.validation as u64 <= HELD_OUT_SEED - VALIDATION_SEED,
+            "at most {VALIDATION_SEED} training and {} validation scenarios (their seeds would \
+             reach the next range)",
+            HELD_OUT_SEED - VALIDATION_SEED
+        );
         let preset = config.preset()?;
         let (t, r) = (config.tasks, config.robots);
         let train = data::expert_samples(
@@ -322,7 +330,10 @@ impl Trainer {
             agree += a * chunk.len() as f64;
             count += chunk.len();
         }
-        let c = count.max(1) as f64;
+        if count == 0 {
+            return Ok((f64::NAN, f64::NAN));
+        }
+        let c = count as f64;
         Ok((sum / c, agree / c))
     }
 

@@ -58,7 +58,10 @@ pub(crate) fn inputs_of(f: &Features, view: &View<'_>, ws: &Workspace) -> Vec<Ve
 }
 
 /// The sum over the masked edges of the LogNormal log-density of `w` ([B, R, T] each; mean
-/// and std of the LogNormal itself), and the mean LogNormal entropy per masked edge: [B] each.
+/// and std of the LogNormal itself), and the mean entropy per masked edge: [B] each. The
+/// entropy is the scale-free part, `ln(2 pi e s2) / 2` (that of `ln w`): the LogNormal's own
+/// entropy adds `mu`, the log of the weight's scale, which no decision depends on (the matching
+/// is scale-invariant), so a bonus on it would only inflate every weight.
 pub fn lognormal_terms(
     mean: &Tensor,
     std: &Tensor,
@@ -72,7 +75,7 @@ pub fn lognormal_terms(
     let z = (&lw - &mu)?.sqr()?.broadcast_div(&(&s2 * 2.0)?)?;
     let logpdf = (((lw.neg()? - (s2.log()? * 0.5)?)? - half_ln_2pi)? - z)?;
     let logp = (logpdf * mask)?.sum((1, 2))?;
-    let ent = ((mu + (s2.log()? * 0.5)?)? + (0.5 + half_ln_2pi))?;
+    let ent = ((s2.log()? * 0.5)? + (0.5 + half_ln_2pi))?;
     let n = mask.sum((1, 2))?.maximum(1.0)?;
     let ent = (ent * mask)?.sum((1, 2))?.broadcast_div(&n)?;
     Ok((logp, ent))

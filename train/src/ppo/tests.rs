@@ -253,7 +253,8 @@ fn lognormal_terms_match_the_closed_form() {
         -w.ln() - 0.5 * (2.0 * std::f64::consts::PI * s2).ln() - (w.ln() - mu).powi(2) / (2.0 * s2);
     let got = f64::from(lp.to_vec1::<f32>().expect("v")[0]);
     assert!((got - want).abs() < 1e-4, "{got} vs {want}");
-    let want_ent = mu + 0.5 + 0.5 * (2.0 * std::f64::consts::PI * s2).ln();
+    // The entropy of ln w (the scale-free part; see lognormal_terms).
+    let want_ent = 0.5 + 0.5 * (2.0 * std::f64::consts::PI * s2).ln();
     let got_ent = f64::from(ent.to_vec1::<f32>().expect("v")[0]);
     assert!((got_ent - want_ent).abs() < 1e-4, "{got_ent} vs {want_ent}");
 }
