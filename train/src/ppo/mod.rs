@@ -16,8 +16,8 @@
 //! - Critic: an MLP (19 -> 64 -> 64 -> 1, tanh) over a fixed-size summary of the decision's
 //!   inputs (see [`summary`]); its own parameters and Adam. Its values are computed after the
 //!   rollouts (it does not change during them), in batches.
-//! - Reward: the episode's completion rate (0..1) at its end, credited to each robot's last
-//!   recorded decision; GAE per robot trajectory (terminal after the last decision);
+//! - Reward: the episode's completion rate (0..1) less the expert's on the same scenario (a
+//!   per-scenario baseline), at its end, credited to each robot's last recorded decision; GAE per robot trajectory (terminal after the last decision);
 //!   advantages normalised over the decisions of the policy loss.
 //! - Update: `epochs` passes of shuffled minibatches (seeded), clipped ratio (clip 0.2), entropy
 //!   bonus (direct: masked softmax entropy; incentive: mean LogNormal entropy per fed feasible
@@ -283,7 +283,10 @@ impl Ppo {
                 }
                 let values = self.values(&traj)?;
                 let mut rewards = vec![0.0; traj.len()];
-                rewards[traj.len() - 1] = ro.completion;
+                // Completion beyond the expert's on the same scenario: the scenario's difficulty
+                // (std 8 points between scenarios) is taken out of the return, the optimum is
+                // unchanged (a constant per scenario).
+                rewards[traj.len() - 1] = ro.completion - ro.expert_completion;
                 let (adv, ret) = gae(&rewards, &values, self.ppo.gamma, self.ppo.lambda);
                 for (i, step) in traj.into_iter().enumerate() {
                     items.push(Item {

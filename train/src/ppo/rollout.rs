@@ -43,6 +43,8 @@ pub struct Rollout {
     pub scenario_seed: u64,
     pub steps: Vec<Step>,
     pub completion: f64,
+    /// The expert's completion rate on the same scenario (0..1): the reward's baseline.
+    pub expert_completion: f64,
 }
 
 /// The inputs of a decision, in [`Input::ALL`] order (batch 1, flattened), as `data::Recorder`.
@@ -312,8 +314,12 @@ pub fn rollouts(
             })
             .collect();
         let episode = local::run(&env, brains, &mut local::Quiet);
-        let done = episode.world.done_at.iter().filter(|d| d.is_some()).count();
-        let completion = done as f64 / episode.world.done_at.len().max(1) as f64;
+        let completion = share_done(&episode);
+        // The expert on the same scenario: the per-scenario baseline of the reward.
+        let expert = (0..env.robots)
+            .map(|k| RobotBrain::new(&env, k, Box::new(Expert)))
+            .collect();
+        let expert_completion = share_done(&local::run(&env, expert, &mut local::Quiet));
         let steps = match sink.lock() {
             Ok(mut v) => std::mem::take(&mut *v),
             Err(_) => anyhow::bail!("rollout sink lock poisoned"),
@@ -322,9 +328,16 @@ pub fn rollouts(
             scenario_seed,
             steps,
             completion,
+            expert_completion,
         });
     }
     Ok(out)
+}
+
+/// The share of an episode's tasks done (0..1).
+fn share_done(episode: &local::Episode) -> f64 {
+    let done = episode.world.done_at.iter().filter(|d| d.is_some()).count();
+    done as f64 / episode.world.done_at.len().max(1) as f64
 }
 
 /// Generalised advantage estimation over one trajectory that ends after its last step:
