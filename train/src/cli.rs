@@ -483,7 +483,7 @@ fn run_ppo(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
         &format!(
             "{} {kind} policy: imitation of the expert ({}), then PPO on the local engine \
              (mrta train --method ppo, {} iterations of {} episodes, reward the completion \
-             rate, clip {}, GAE gamma {} lambda {}, entropy {}, lr {}{})",
+             rate less the expert's on the same scenario, clip {}, GAE gamma {} lambda {}, entropy {}, lr {}{})",
             c.arch,
             run.init,
             run.iteration,
