@@ -1,0 +1,476 @@
+//! ONNX policies run (issue 4, POLICY.md): crop and pad for fixed-size policies, the fallback
+//! on unusable outputs, seeded sampling, per-robot configs, and `mrta policy write` / `inspect`.
+
+use std::sync::Arc;
+
+use mrta_common::decision::{BuiltinPolicy, Expert, Policy, View, Workspace};
+use mrta_common::knowledge::Knowledge;
+use mrta_common::local::{LocalEngine, Quiet};
+use mrta_common::preset::Preset;
+use mrta_common::result::Decision;
+use mrta_common::robot::RobotBrain;
+use mrta_common::world::RobotState;
+use mrta_policy::arch::{self, Arch, ArchSpec};
+use mrta_policy::contract::{Input, Size};
+use mrta_policy::features::Features;
+use mrta_policy::tract_onnx::pb;
+use mrta_policy::writer::{self, Dim, GraphBuilder};
+use mrta_policy::{LoadedModel, PolicySpec, Sampling};
+
+mod policy_support;
+use policy_support::*;
+
+/// A fixed 6 x 50 policy in a 12 x 100 world sees the 50 nearest open tasks and the 6 nearest
+/// rows (itself first); in a 3 x 20 world it is padded with zero rows masked 0.
+#[test]
+fn fixed_size_policy_crops_and_pads() {
+    let env = small_env(Preset::Bigcam, 100, 12, 7);
+    let model = Arc::new(
+        LoadedModel::from_bytes(
+            &writer::encode(&expert_model(&env, Size::Fixed(50), Size::Fixed(6))),
+            "fixed",
+        )
+        .expect("loads"),
+    );
+    // Crop, at a mid-episode decision: run the expert a while, then look at robot 5.
+    let brains: Vec<RobotBrain> = (0..env.robots)
+        .map(|k| RobotBrain::new(&env, k, Box::new(Expert)))
+        .collect();
+    let mut engine = LocalEngine::new(&env, brains);
+    for _ in 0..40 {
+        assert!(engine.step(&mut Quiet));
+    }
+    let brain = &engine.brains[5];
+    let t = engine.world.now();
+    let view = View {
+        env: &env,
+        me: 5,
+        t,
+        know: &brain.know,
+        own: &brain.state,
+    };
+    let mut ws = Workspace::new();
+    ws.prepare(&view);
+    ws.build_rows(&view);
+    assert!(
+        ws.open.len() > 50 && ws.rows.len() > 6,
+        "the world is larger than the policy"
+    );
+    let mut feats = Features::default();
+    feats.select(&model.contract, &view, &ws);
+    assert_eq!((feats.t, feats.r), (50, 6));
+    let here = brain.state.location();
+    let mut by_dist: Vec<u32> = ws.open.clone();
+    by_dist.sort_by(|&a, &b| {
+        here.dist(env.task(a).pos)
+            .total_cmp(&here.dist(env.task(b).pos))
+            .then(a.cmp(&b))
+    });
+    let fed: Vec<u32> = feats.task_cols.iter().map(|&c| ws.open[c]).collect();
+    assert_eq!(
+        fed,
+        by_dist[..50],
+        "the 50 nearest open tasks, nearest first"
+    );
+    assert_eq!(
+        ws.rows[feats.robot_rows[0]].robot, 5,
+        "row 0 is the deciding robot"
+    );
+    let mut peers: Vec<usize> = (1..ws.rows.len()).collect();
+    peers.sort_by(|&a, &b| {
+        here.dist(ws.rows[a].start)
+            .total_cmp(&here.dist(ws.rows[b].start))
+            .then(ws.rows[a].robot.cmp(&ws.rows[b].robot))
+    });
+    assert_eq!(feats.robot_rows[1..], peers[..5], "the 5 nearest peers");
+    let mask = feats.tensor(Input::TaskMask, &view, &ws).expect("mask");
+    assert!(mask
+        .try_as_plain_ram()
+        .expect("plain")
+        .as_slice::<f32>()
+        .expect("f32")
+        .iter()
+        .all(|&m| m == 1.0));
+    let tf = feats
+        .tensor(Input::TaskFeatures, &view, &ws)
+        .expect("features");
+    let tf = tf
+        .try_as_plain_ram()
+        .expect("plain")
+        .as_slice::<f32>()
+        .expect("f32")
+        .to_vec();
+    let first = env.task(fed[0]);
+    assert_eq!(tf[0], first.pos.x as f32);
+    assert_eq!(tf[2], ((first.deadline - t) / env.alpha) as f32);
+
+    // The whole episode with the cropped policy: every decision sees at most 50 x 6, and the
+    // task it takes is among the 50 it saw.
+    let spec_dir = tempfile::tempdir().expect("tempdir");
+    let path = write(
+        spec_dir.path(),
+        "fixed.onnx",
+        &expert_model(&env, Size::Fixed(50), Size::Fixed(6)),
+    );
+    let spec =
+        PolicySpec::parse(path.to_str().expect("utf-8"), Sampling::default()).expect("loads");
+    let brains: Vec<RobotBrain> = (0..env.robots)
+        .map(|k| RobotBrain::new(&env, k, spec.instantiate(0, k)))
+        .collect();
+    let mut engine = LocalEngine::new(&env, brains);
+    let mut took = 0;
+    while let Some(ev) = engine.begin_event() {
+        engine.finish_event(&ev, &mut Quiet);
+        let d = engine.decisions.last().expect("logged");
+        let ws = engine.brains[ev.robot as usize].workspace();
+        if let Some(i) = d.task {
+            if ws.own_row && ws.graph.rows() > 0 {
+                assert!(ws.open.len() <= 50 && ws.rows.len() <= 6);
+                assert!(ws.open.contains(&i), "task {i} was among the tasks fed");
+                took += 1;
+            }
+        }
+    }
+    assert!(
+        took > 50,
+        "the cropped policy does work: {took} tasks taken"
+    );
+    assert_eq!(spec.fallbacks(), 0);
+
+    // Pad: the same policy in a 3 x 20 world.
+    let small = small_env(Preset::Bigcam, 20, 3, 7);
+    let know = Knowledge::initial(&small);
+    let own = RobotState::start(&small);
+    let view = View {
+        env: &small,
+        me: 1,
+        t: 0.0,
+        know: &know,
+        own: &own,
+    };
+    let mut ws = Workspace::new();
+    ws.prepare(&view);
+    ws.build_rows(&view);
+    let mut feats = Features::default();
+    feats.select(&model.contract, &view, &ws);
+    assert_eq!(
+        (
+            feats.t,
+            feats.r,
+            feats.task_cols.len(),
+            feats.robot_rows.len()
+        ),
+        (50, 6, 20, 3)
+    );
+    assert_eq!(ws.rows[feats.robot_rows[0]].robot, 1);
+    let get = |i: Input| {
+        let t = feats.tensor(i, &view, &ws).expect("tensor");
+        assert_eq!(
+            t.shape(),
+            &*i.shape()
+                .iter()
+                .map(|a| match a {
+                    mrta_policy::contract::Axis::N(n) => *n,
+                    mrta_policy::contract::Axis::T => 50,
+                    mrta_policy::contract::Axis::R => 6,
+                    mrta_policy::contract::Axis::T1 => 51,
+                })
+                .collect::<Vec<_>>()
+        );
+        t.try_as_plain_ram()
+            .expect("plain")
+            .as_slice::<f32>()
+            .expect("f32")
+            .to_vec()
+    };
+    let tm = get(Input::TaskMask);
+    assert!(tm[..20].iter().all(|&m| m == 1.0) && tm[20..].iter().all(|&m| m == 0.0));
+    let rm = get(Input::RobotMask);
+    assert_eq!(rm, [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
+    let tf = get(Input::TaskFeatures);
+    assert!(
+        tf[20 * 4..].iter().all(|&v| v == 0.0),
+        "padding rows are zero"
+    );
+    let tg = get(Input::TaskGraph);
+    for i in 0..50 {
+        for j in 0..50 {
+            let v = tg[i * 50 + j];
+            if i == j || i >= 20 || j >= 20 {
+                assert_eq!(v, 0.0, "zero diagonal and padding at ({i}, {j})");
+            } else {
+                assert!(v > 0.0 && v <= 1.0);
+            }
+        }
+    }
+    let am = get(Input::ActionMask);
+    assert_eq!(am[0], 1.0, "the depot is always allowed");
+    assert_eq!(
+        am[1..].iter().filter(|&&m| m == 1.0).count(),
+        ws.feasible.len().min(20)
+    );
+    assert!(am[21..].iter().all(|&m| m == 0.0));
+    // And it runs there, with the padding.
+    let spec_small =
+        PolicySpec::parse(path.to_str().expect("utf-8"), Sampling::default()).expect("loads");
+    let (log, fallbacks) = run(&small, &spec_small, 0);
+    assert_eq!(fallbacks, 0);
+    assert!(log.iter().any(|d| d.action == "task"));
+}
+
+/// A graph whose `out` is NaN everywhere, of the kind's shape.
+fn nan_model(kind: mrta_policy::contract::Kind) -> pb::ModelProto {
+    let mut b = GraphBuilder::new(0);
+    let one = Dim::Fixed(1);
+    let t = Dim::Sym("T".into());
+    let r = Dim::Sym("R".into());
+    let rf = b.input("robot_features", &[one.clone(), r.clone(), Dim::Fixed(5)]);
+    let am = b.input("action_mask", &[one.clone(), Dim::Sym("T+1".into())]);
+    let tf = b.input("task_features", &[one.clone(), t.clone(), Dim::Fixed(4)]);
+    let x = match kind {
+        mrta_policy::contract::Kind::Incentive => {
+            let a = b.slice(&rf, 2, 0, 1); // [1, R, 1]
+            let c = b.slice(&tf, 2, 0, 1); // [1, T, 1]
+            let c = b.transpose(&c, &[0, 2, 1]); // [1, 1, T]
+            b.mul(&a, &c)
+        }
+        mrta_policy::contract::Kind::Direct => am.clone(),
+    };
+    let nan = b.scalar(f32::NAN);
+    let y = b.mul(&x, &nan);
+    match kind {
+        mrta_policy::contract::Kind::Incentive => b.output(&y, "weight_mean", &[one, r, t]),
+        mrta_policy::contract::Kind::Direct => {
+            b.output(&y, "scores", &[one, Dim::Sym("T+1".into())])
+        }
+    }
+    b.finish("nan", &meta(kind))
+}
+
+/// A policy that outputs NaN does not crash a robot: each decision falls back to the expert
+/// rule (so the log is the expert's) and is counted.
+#[test]
+fn nan_output_falls_back_to_expert_and_is_counted() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let env = small_env(Preset::Bigcam, 20, 4, 3);
+    let reference = run_builtin(&env, BuiltinPolicy::Expert, 0);
+    for kind in [
+        mrta_policy::contract::Kind::Incentive,
+        mrta_policy::contract::Kind::Direct,
+    ] {
+        let path = write(
+            dir.path(),
+            &format!("nan-{}.onnx", kind.name()),
+            &nan_model(kind),
+        );
+        let spec =
+            PolicySpec::parse(path.to_str().expect("utf-8"), Sampling::default()).expect("loads");
+        let brains: Vec<RobotBrain> = (0..env.robots)
+            .map(|k| RobotBrain::new(&env, k, spec.instantiate(0, k)))
+            .collect();
+        let (episode, brains) = LocalEngine::new(&env, brains).run(&mut Quiet);
+        assert_eq!(
+            episode.decisions, reference,
+            "{kind:?}: every decision is the expert's"
+        );
+        // One fallback per decision that had a feasible task (the model only runs then).
+        let ran = episode
+            .decisions
+            .iter()
+            .filter(|d| d.action == "task")
+            .count() as u64;
+        assert!(
+            spec.fallbacks() >= ran && ran > 0,
+            "{kind:?}: {} fallbacks",
+            spec.fallbacks()
+        );
+        let mut result = episode.result(mrta_common::result::Provenance {
+            producer: "test".into(),
+            engine: "local".into(),
+            policies: brains.iter().map(|b| b.policy_name().to_string()).collect(),
+            seed: 0,
+            scenario_sha256: String::new(),
+            comm_range: None,
+        });
+        result.fallbacks = spec.fallbacks();
+        assert!(result
+            .to_json()
+            .contains(&format!("\"fallbacks\": {}", spec.fallbacks())));
+    }
+    // A policy whose per-robot count is visible through the trait.
+    let path = write(
+        dir.path(),
+        "nan-one.onnx",
+        &nan_model(mrta_policy::contract::Kind::Incentive),
+    );
+    let spec =
+        PolicySpec::parse(path.to_str().expect("utf-8"), Sampling::default()).expect("loads");
+    let mut p = spec.instantiate(0, 0);
+    let know = Knowledge::initial(&env);
+    let own = RobotState::start(&env);
+    let view = View {
+        env: &env,
+        me: 0,
+        t: 0.0,
+        know: &know,
+        own: &own,
+    };
+    let mut ws = Workspace::new();
+    ws.prepare(&view);
+    let mut expert_ws = Workspace::new();
+    expert_ws.prepare(&view);
+    assert_eq!(
+        p.choose(&view, &mut ws),
+        Expert.choose(&view, &mut expert_ws)
+    );
+    assert_eq!(p.fallbacks(), 1);
+}
+
+/// With sampling, one seed gives one log; another seed gives another.
+#[test]
+fn sampling_is_seeded() {
+    let env = small_env(Preset::Bigcam, 30, 5, 4);
+    for arch in [Arch::BigCam, Arch::CapAm] {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let spec = ArchSpec {
+            arch,
+            hyper: tiny(),
+            tasks: Size::Dynamic,
+            robots: Size::Dynamic,
+            seed: 11,
+        };
+        let path = write(
+            dir.path(),
+            "arch.onnx",
+            &arch::build(&spec).expect("builds"),
+        );
+        let sampling = Sampling {
+            sample: true,
+            epsilon: 0.7,
+        };
+        let spec = PolicySpec::parse(path.to_str().expect("utf-8"), sampling).expect("loads");
+        let (a, _) = run(&env, &spec, 5);
+        let (b, _) = run(&env, &spec, 5);
+        assert_eq!(a, b, "{arch:?}: same seed, same log");
+        let others: Vec<Vec<Decision>> = (6..9).map(|s| run(&env, &spec, s).0).collect();
+        assert!(others.iter().any(|o| *o != a), "{arch:?}: the seed matters");
+        let greedy =
+            PolicySpec::parse(path.to_str().expect("utf-8"), Sampling::default()).expect("loads");
+        let (g1, _) = run(&env, &greedy, 5);
+        let (g2, _) = run(&env, &greedy, 6);
+        assert_eq!(g1, g2, "{arch:?}: greedy use ignores the seed");
+        assert_eq!(spec.fallbacks(), 0);
+    }
+}
+
+/// A per-robot config: robot 1 runs a file, the others the default; mistakes are named.
+#[test]
+fn per_robot_config() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let env = small_env(Preset::Bigcam, 20, 3, 2);
+    write(
+        dir.path(),
+        "expert.onnx",
+        &expert_model(&env, Size::Dynamic, Size::Dynamic),
+    );
+    let config = dir.path().join("robots.json");
+    std::fs::write(
+        &config,
+        r#"{ "format": "mrta-policy-config/1", "default": "expert",
+             "robots": { "1": "expert.onnx", "2": "expert.onnx" } }"#,
+    )
+    .expect("write config");
+    let spec = PolicySpec::parse(config.to_str().expect("utf-8"), Sampling::default())
+        .expect("config loads");
+    spec.check_robots(3).expect("3 robots fit");
+    let msg = spec.check_robots(2).expect_err("robot 2 of 2").to_string();
+    assert!(
+        msg.contains("names robot 2, but the scenario has 2 robots"),
+        "{msg}"
+    );
+    assert_eq!(spec.instantiate(0, 0).name(), "expert");
+    assert_eq!(spec.policy_name(1), spec.instantiate(0, 1).name());
+    assert!(spec
+        .instantiate(0, 1)
+        .name()
+        .starts_with("onnx:expert-incentive sha256:"));
+    assert_eq!(spec.files().len(), 1, "one file, loaded once");
+    assert!(Arc::ptr_eq(
+        spec.model(1).expect("onnx"),
+        spec.model(2).expect("onnx")
+    ));
+    let (log, _) = run(&env, &spec, 0);
+    assert_eq!(log, run_builtin(&env, BuiltinPolicy::Expert, 0));
+
+    for (text, expect) in [
+        (
+            r#"{ "format": "x/1", "default": "expert" }"#,
+            "field `format` is \"x/1\"",
+        ),
+        (
+            r#"{ "format": "mrta-policy-config/1", "default": "expert", "robots": { "a": "expert" } }"#,
+            "key \"a\" is not a robot index",
+        ),
+        (
+            r#"{ "format": "mrta-policy-config/1", "default": "expert", "extra": 1 }"#,
+            "unknown field `extra`",
+        ),
+        (
+            r#"{ "format": "mrta-policy-config/1", "default": "expert", "epsilon": 2 }"#,
+            "field `epsilon`",
+        ),
+        (
+            r#"{ "format": "mrta-policy-config/1" }"#,
+            "missing field `default`",
+        ),
+    ] {
+        std::fs::write(&config, text).expect("write");
+        let msg = PolicySpec::parse(config.to_str().expect("utf-8"), Sampling::default())
+            .expect_err("bad config refused")
+            .to_string();
+        assert!(msg.contains("robots.json") && msg.contains(expect), "{msg}");
+    }
+    // Sampling an incentive file without weight_std is refused up front.
+    let path = dir.path().join("expert.onnx");
+    let msg = PolicySpec::parse(
+        path.to_str().expect("utf-8"),
+        Sampling {
+            sample: true,
+            epsilon: 1.0,
+        },
+    )
+    .expect_err("no std")
+    .to_string();
+    assert!(msg.contains("declares no `weight_std`"), "{msg}");
+}
+
+/// `mrta policy write` then `mrta policy inspect`.
+#[test]
+fn write_then_inspect() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("capam.onnx");
+    let what = mrta_policy::tools::WriteWhat::Arch(ArchSpec {
+        arch: Arch::CapAm,
+        hyper: tiny(),
+        tasks: Size::Fixed(50),
+        robots: Size::Fixed(6),
+        seed: 9,
+    });
+    let line = mrta_policy::tools::write(&what, &out).expect("writes");
+    assert!(line.contains("untrained"), "{line}");
+    let text = mrta_policy::tools::inspect(&out).expect("inspects");
+    for want in [
+        "kind         direct",
+        "tasks        50",
+        "robots       6",
+        "untrained capam architecture, random weights from seed 9",
+        "mrta.hyper",
+        "task_graph      [1, 50, 50]",
+        "scores          [1, 51]",
+        "parameters   ",
+        "test inference",
+        "decision: ",
+    ] {
+        assert!(text.contains(want), "missing {want:?} in:\n{text}");
+    }
+}
