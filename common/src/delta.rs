@@ -1,21 +1,21 @@
 //! Knowledge deltas: what one robot sends another instead of its whole knowledge (SPEC 3 allows
 //! it, "as long as every merge ends the same").
 //!
-//! A sender keeps, per peer, a lower bound of the stamp the peer holds for every record
-//! ([`PeerBounds`]): what it last sent to that peer or received from it. A [`Delta`] holds the
-//! records whose stamp is newer than that bound. Merging keeps the record with the larger stamp,
-//! and a peer's stamps never go down, so every record left out would have been refused by
-//! [`Knowledge::merge`] anyway: merging the delta leaves the receiver exactly as merging the
-//! sender's whole knowledge would. The unit tests below check that against `Knowledge::merge`.
+//! The robot that needs knowledge sends a [`digest`] of its own: per record slot, the event
+//! index of the stamp it holds. The robot that has the knowledge answers with a [`Delta`]: the
+//! records newer than the digest. Merging keeps the record with the larger stamp, so every
+//! record left out would have been refused by [`Knowledge::merge`] anyway: merging the delta
+//! leaves the receiver exactly as merging the sender's whole knowledge would.
 //!
-//! The bound is right only if the peer merges every delta it is sent, in any order, before it is
-//! sent the next piece of the same knowledge; the swarm's protocol guarantees it (every message
-//! must arrive, and a robot merges what it is sent before it answers the next event).
+//! The swarm defers the delivery of what a decider sends its peers after its choice (SPEC 3
+//! step 3): the decider keeps its knowledge as it was right after each of its decisions (a
+//! [`History`]: the knowledge now and, per slot, the records it replaced and when), and the
+//! robot that next needs one of those snapshots pulls the delta from it. The unit tests below
+//! check both against `Knowledge::merge` on whole copies.
 
 use serde::{Deserialize, Serialize};
 
-use crate::env::Env;
-use crate::knowledge::{Knowledge, RobotRecord, Stamp, TaskRecord};
+use crate::knowledge::{Knowledge, RobotRecord, TaskRecord};
 
 /// Records one robot sends another: robot records by robot id, task records by task id (>= 1).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -77,325 +77,298 @@ impl Delta {
     }
 }
 
-/// What each peer is known to hold at least, per record (robots first, then tasks), in two
-/// parts:
-/// - `stamps[peer][slot]`: a stamp the peer sent this robot;
-/// - `snap[peer]`: the peer holds every record as this robot held it at its own change count
-///   `snap[peer]` (so any record this robot has not changed since, it holds as well).
-///
-/// The second part is what keeps deltas small when robots meet often: after a robot sends a
-/// peer a delta, or after a whole group ends an exchange with the same knowledge, one number
-/// per peer says so, instead of a stamp per record and peer.
-#[derive(Clone, Debug)]
-pub struct PeerBounds {
-    robots: usize,
-    width: usize,
-    stamps: Vec<Stamp>,
-    snap: Vec<u64>,
-    /// This robot's own stamps as last observed, and its change count when each last changed.
-    seen: Vec<Stamp>,
-    changed: Vec<u64>,
-    count: u64,
+/// Record slots of a knowledge: robots first, then tasks.
+pub fn slots(know: &Knowledge) -> usize {
+    know.robots.len() + know.tasks.len()
 }
 
-impl PeerBounds {
-    /// Every robot starts with the initial knowledge, stamped (0, -1) (SPEC 3).
-    pub fn new(env: &Env) -> Self {
-        let robots = env.robots as usize;
-        let width = robots + env.num_tasks();
-        PeerBounds {
-            robots,
-            width,
-            stamps: vec![Stamp::INITIAL; robots * width],
-            snap: vec![0; robots],
-            seen: vec![Stamp::INITIAL; width],
-            changed: vec![0; width],
-            count: 0,
+/// Per slot (robots, then tasks), the event index of the stamp held: what a robot tells the
+/// holder of some knowledge so that it sends only the newer records.
+pub fn digest(know: &Knowledge) -> Vec<i64> {
+    know.robots
+        .iter()
+        .map(|r| r.stamp.event)
+        .chain(know.tasks.iter().map(|t| t.stamp.event))
+        .collect()
+}
+
+/// Why a holder cannot answer a pull.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PullError {
+    #[error("no snapshot of event {0} is kept (kept: {1})")]
+    Snapshot(u64, String),
+    #[error("the digest has {found} slots, the scenario {slots}")]
+    Digest { found: usize, slots: usize },
+}
+
+/// One robot's knowledge as it was right after each of its decisions still wanted: the
+/// knowledge after the latest one, and per slot the records that later decisions replaced,
+/// each with the event of the decision that replaced it (ascending).
+#[derive(Clone, Debug)]
+pub struct History {
+    now: Knowledge,
+    robots: Vec<Vec<(u64, RobotRecord)>>,
+    tasks: Vec<Vec<(u64, TaskRecord)>>,
+    snapshots: std::collections::BTreeSet<u64>,
+}
+
+impl History {
+    /// A history with no snapshot yet; `know` is the robot's knowledge now.
+    pub fn new(know: &Knowledge) -> Self {
+        History {
+            now: know.clone(),
+            robots: vec![Vec::new(); know.robots.len()],
+            tasks: vec![Vec::new(); know.tasks.len()],
+            snapshots: Default::default(),
         }
     }
 
-    /// Catches up with this robot's own knowledge: records whose stamp moved get the next
-    /// change count.
-    fn observe(&mut self, know: &Knowledge) {
-        let stamps = know
+    /// Keeps `know` (the robot's knowledge right after its decision of event `event`) as the
+    /// snapshot of `event`. Events must come in increasing order.
+    pub fn record(&mut self, event: u64, know: &Knowledge) {
+        debug_assert!(self.snapshots.last().is_none_or(|&l| l < event));
+        for ((held, new), past) in self
+            .now
             .robots
-            .iter()
-            .map(|r| r.stamp)
-            .chain(know.tasks.iter().map(|t| t.stamp));
-        let next = self.count + 1;
-        let mut moved = false;
-        for ((seen, changed), stamp) in self.seen.iter_mut().zip(&mut self.changed).zip(stamps) {
-            if *seen != stamp {
-                *seen = stamp;
-                *changed = next;
-                moved = true;
+            .iter_mut()
+            .zip(&know.robots)
+            .zip(&mut self.robots)
+        {
+            if held.stamp != new.stamp {
+                past.push((event, *held));
+                *held = *new;
             }
         }
-        if moved {
-            self.count = next;
+        for ((held, new), past) in self
+            .now
+            .tasks
+            .iter_mut()
+            .zip(&know.tasks)
+            .zip(&mut self.tasks)
+        {
+            if held.stamp != new.stamp {
+                past.push((event, *held));
+                *held = *new;
+            }
+        }
+        self.snapshots.insert(event);
+    }
+
+    /// Forgets the snapshots of events before `keep` and what only they needed: a record
+    /// replaced at event v is the value of snapshot x only if v > x.
+    pub fn forget_before(&mut self, keep: u64) {
+        self.snapshots = self.snapshots.split_off(&keep);
+        for past in &mut self.robots {
+            past.retain(|(v, _)| *v > keep);
+        }
+        for past in &mut self.tasks {
+            past.retain(|(v, _)| *v > keep);
         }
     }
 
-    /// Whether `peer` may lack this robot's record in `slot`, stamped `stamp`.
-    fn may_lack(&self, peer: usize, slot: usize, stamp: &Stamp) -> bool {
-        self.changed[slot] > self.snap[peer]
-            && stamp.newer_than(&self.stamps[peer * self.width + slot])
+    /// The snapshots kept, ascending.
+    pub fn snapshots(&self) -> impl Iterator<Item = u64> + '_ {
+        self.snapshots.iter().copied()
     }
 
-    fn collect(&self, know: &Knowledge, lacks: impl Fn(usize, &Stamp) -> bool) -> Delta {
+    /// Records replaced after `event`, per slot, or the record held now.
+    fn at<'a, R>(past: &'a [(u64, R)], now: &'a R, event: u64) -> &'a R {
+        let i = past.partition_point(|(v, _)| *v <= event);
+        past.get(i).map_or(now, |(_, r)| r)
+    }
+
+    fn check(&self, event: u64) -> Result<(), PullError> {
+        if self.snapshots.contains(&event) {
+            return Ok(());
+        }
+        let kept: Vec<String> = self.snapshots.iter().map(u64::to_string).collect();
+        Err(PullError::Snapshot(event, kept.join(", ")))
+    }
+
+    /// The knowledge right after the decision of `event`.
+    pub fn snapshot(&self, event: u64) -> Result<Knowledge, PullError> {
+        self.check(event)?;
+        Ok(Knowledge {
+            robots: (self.now.robots.iter().zip(&self.robots))
+                .map(|(now, past)| *Self::at(past, now, event))
+                .collect(),
+            tasks: (self.now.tasks.iter().zip(&self.tasks))
+                .map(|(now, past)| *Self::at(past, now, event))
+                .collect(),
+        })
+    }
+
+    /// The records of the snapshot of `event` newer than `digest` (see [`digest`]).
+    pub fn delta(&self, event: u64, digest: &[i64]) -> Result<Delta, PullError> {
+        self.check(event)?;
+        let slots = slots(&self.now);
+        if digest.len() != slots {
+            return Err(PullError::Digest {
+                found: digest.len(),
+                slots,
+            });
+        }
+        let (robots, tasks) = digest.split_at(self.now.robots.len());
         let mut delta = Delta::default();
-        for (k, rec) in know.robots.iter().enumerate() {
-            if lacks(k, &rec.stamp) {
+        for (k, ((now, past), &held)) in self
+            .now
+            .robots
+            .iter()
+            .zip(&self.robots)
+            .zip(robots)
+            .enumerate()
+        {
+            let rec = Self::at(past, now, event);
+            if rec.stamp.event > held {
                 delta.robots.push((k as u32, *rec));
             }
         }
-        for (idx, rec) in know.tasks.iter().enumerate() {
-            if lacks(self.robots + idx, &rec.stamp) {
-                delta.tasks.push((idx as u32 + 1, *rec));
+        for (i, ((now, past), &held)) in self
+            .now
+            .tasks
+            .iter()
+            .zip(&self.tasks)
+            .zip(tasks)
+            .enumerate()
+        {
+            let rec = Self::at(past, now, event);
+            if rec.stamp.event > held {
+                delta.tasks.push((i as u32 + 1, *rec));
             }
         }
-        delta
+        Ok(delta)
     }
 
-    /// The records of `know` (this robot's knowledge) that `peer` may lack. Call it only for a
-    /// delta that is then sent to `peer`, which merges it before anything this robot sends
-    /// later: from then on the peer is taken to hold `know`.
-    pub fn delta_for(&mut self, peer: u32, know: &Knowledge) -> Delta {
-        self.observe(know);
-        let p = peer as usize;
-        let delta = self.collect(know, |slot, stamp| self.may_lack(p, slot, stamp));
-        self.snap[p] = self.count;
-        delta
-    }
-
-    /// One delta for several peers at once: the records any of them may lack (a receiver that
-    /// holds a record already changes nothing by merging it). Same contract as `delta_for`.
-    pub fn delta_for_all(&mut self, peers: &[u32], know: &Knowledge) -> Delta {
-        self.observe(know);
-        let delta = self.collect(know, |slot, stamp| {
-            peers
-                .iter()
-                .any(|&p| self.may_lack(p as usize, slot, stamp))
-        });
-        for &p in peers {
-            self.snap[p as usize] = self.count;
-        }
-        delta
-    }
-
-    /// Notes what `peer` sent: it holds at least these records. The delta must have passed
-    /// [`Delta::check`].
-    pub fn received(&mut self, peer: u32, delta: &Delta) {
-        let start = peer as usize * self.width;
-        let robots = self.robots;
-        let row = &mut self.stamps[start..start + self.width];
-        for (k, rec) in &delta.robots {
-            raise(&mut row[*k as usize], rec.stamp);
-        }
-        for (i, rec) in &delta.tasks {
-            raise(&mut row[robots + *i as usize - 1], rec.stamp);
-        }
-    }
-
-    /// Notes that every robot in `peers` holds `know` (this robot's knowledge, right now), or
-    /// will before it merges anything this robot sends later. The swarm calls it when a push
-    /// ends an exchange: the decider had everything its peers had, so the push leaves the
-    /// receiver, the decider and every other receiver of the same push with the same knowledge.
-    pub fn synced(&mut self, peers: &[u32], know: &Knowledge) {
-        self.observe(know);
-        for &p in peers {
-            self.snap[p as usize] = self.count;
-        }
-    }
-}
-
-fn raise(bound: &mut Stamp, stamp: Stamp) {
-    if stamp.newer_than(bound) {
-        *bound = stamp;
+    /// Records kept for past snapshots (memory, for tests and measurements).
+    pub fn replaced(&self) -> usize {
+        self.robots.iter().map(Vec::len).sum::<usize>()
+            + self.tasks.iter().map(Vec::len).sum::<usize>()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::Target;
+    use crate::env::{Env, Target};
     use crate::geom::Point;
+    use crate::knowledge::Stamp;
     use crate::preset::Preset;
     use crate::rng::{StableRng, Stream};
 
-    /// Random knowledge exchanges between robots: every receiver that merges a delta ends equal
-    /// to a shadow copy that merged the sender's whole knowledge, and deltas are small.
+    /// A robot's knowledge after a random fresh record (its own plan, or a task it observed).
+    fn fresh(rng: &mut StableRng, know: &mut Knowledge, me: u32, event: u64, tasks: u64) {
+        let t = event as f64 * 0.5;
+        let stamp = Stamp::new(t, event);
+        if rng.below(2) == 0 {
+            know.offer_robot(
+                me,
+                RobotRecord {
+                    target: Some(Target::Task(1 + rng.below(tasks) as u32)),
+                    departure: t,
+                    arrival: t + rng.unit(),
+                    dest: Point::new(rng.unit(), rng.unit()),
+                    range_after: rng.unit(),
+                    payload: rng.below(6) as u32,
+                    retired: false,
+                    stamp,
+                },
+            );
+        } else {
+            know.offer_task(
+                1 + rng.below(tasks) as u32,
+                TaskRecord {
+                    remaining: rng.below(10) as u32,
+                    observed_at: t,
+                    stamp,
+                },
+            );
+        }
+    }
+
+    /// Robots make records and merge each other's whole knowledge at random; one of them keeps
+    /// a history of its knowledge after each of its "decisions" and forgets old ones at random.
+    /// Every kept snapshot equals the copy taken at the time, and the delta it gives against
+    /// any robot's digest, merged, equals merging the whole snapshot, with only newer records.
     #[test]
-    fn delta_merge_equals_whole_knowledge_merge() {
+    fn history_snapshots_and_deltas_equal_whole_knowledge_merges() {
         for seed in 0..20 {
             let env = Env::new(&Preset::Bigcam.generate(12, 5, seed));
             let m = env.robots as usize;
             let mut rng = StableRng::new(seed, Stream::Robot(99));
-            let mut real = vec![Knowledge::initial(&env); m];
-            let mut shadow = real.clone();
-            let mut bounds = vec![PeerBounds::new(&env); m];
-            let mut event = 0u64;
+            let mut know = vec![Knowledge::initial(&env); m];
+            let mut history = History::new(&know[0]);
+            let mut copies = std::collections::BTreeMap::new();
             let (mut sent, mut whole) = (0usize, 0usize);
-            for _ in 0..400 {
+            for event in 0..300u64 {
                 let a = rng.below(m as u64) as usize;
-                if rng.below(3) == 0 {
-                    // Robot a makes a fresh record (its own plan, or a task it observed).
-                    let t = event as f64 * 0.5;
-                    let stamp = Stamp::new(t, event);
-                    event += 1;
-                    if rng.below(2) == 0 {
-                        let rec = RobotRecord {
-                            target: Some(Target::Task(1 + rng.below(12) as u32)),
-                            departure: t,
-                            arrival: t + rng.unit(),
-                            dest: Point::new(rng.unit(), rng.unit()),
-                            range_after: rng.unit(),
-                            payload: rng.below(6) as u32,
-                            retired: false,
-                            stamp,
-                        };
-                        real[a].offer_robot(a as u32, rec);
-                        shadow[a].offer_robot(a as u32, rec);
-                    } else {
-                        let id = 1 + rng.below(12) as u32;
-                        let rec = TaskRecord {
-                            remaining: rng.below(10) as u32,
-                            observed_at: t,
-                            stamp,
-                        };
-                        real[a].offer_task(id, rec);
-                        shadow[a].offer_task(id, rec);
+                match rng.below(4) {
+                    0 => fresh(&mut rng, &mut know[a], a as u32, event, 12),
+                    1 => {
+                        let b = rng.below(m as u64) as usize;
+                        let from = know[b].clone();
+                        know[a].merge(&from);
                     }
-                } else {
-                    let b = rng.below(m as u64) as usize;
-                    if a == b {
-                        continue;
+                    2 => {
+                        // Robot 0 decides: new records, then its snapshot.
+                        fresh(&mut rng, &mut know[0], 0, event, 12);
+                        history.record(event, &know[0]);
+                        copies.insert(event, know[0].clone());
                     }
-                    // a sends b what b lacks (alone, or with another peer in one delta); b
-                    // merges and notes what a holds.
-                    let c = rng.below(m as u64) as u32;
-                    let delta = if rng.below(2) == 0 || c as usize == a || c as usize == b {
-                        bounds[a].delta_for(b as u32, &real[a])
-                    } else {
-                        // c gets the same delta too; merging it must be as good for c.
-                        let d = bounds[a].delta_for_all(&[b as u32, c], &real[a]);
-                        let mut cc = real[c as usize].clone();
-                        d.merge_into(&mut cc).expect("ids in range");
-                        let mut full = real[c as usize].clone();
-                        full.merge(&real[a]);
-                        assert_eq!(cc, full, "seed {seed}: shared delta for the other peer");
-                        real[c as usize] = cc;
-                        bounds[c as usize].received(a as u32, &d);
-                        let (lo, hi) = (a.min(c as usize), a.max(c as usize));
-                        let (x, y) = shadow.split_at_mut(hi);
-                        if a < c as usize {
-                            y[0].merge(&x[lo]);
-                        } else {
-                            x[lo].merge(&y[0]);
+                    _ => {
+                        if let Some(&first) = copies.keys().next() {
+                            if rng.below(4) == 0 {
+                                let keep = first + rng.below(event - first + 1);
+                                history.forget_before(keep);
+                                copies = copies.split_off(&keep);
+                            }
                         }
-                        d
-                    };
+                    }
+                }
+                assert!(history.snapshots().eq(copies.keys().copied()));
+                for (&x, copy) in &copies {
+                    assert_eq!(
+                        &history.snapshot(x).expect("kept"),
+                        copy,
+                        "seed {seed} x {x}"
+                    );
+                    let b = rng.below(m as u64) as usize;
+                    let delta = history.delta(x, &digest(&know[b])).expect("kept");
+                    let mut merged = know[b].clone();
+                    let mut full = know[b].clone();
+                    let changed = delta.merge_into(&mut merged).expect("ids in range");
+                    assert_eq!(changed, full.merge(copy), "seed {seed}: only newer records");
+                    assert_eq!(changed, delta.len());
+                    assert_eq!(merged, full, "seed {seed}: delta merge == whole merge");
                     sent += delta.len();
-                    whole += m + env.num_tasks();
-                    let before = real[b].clone();
-                    let changed = delta.merge_into(&mut real[b]).expect("ids in range");
-                    bounds[b].received(a as u32, &delta);
-                    let (from, to) = if a < b {
-                        let (lo, hi) = shadow.split_at_mut(b);
-                        (&lo[a], &mut hi[0])
-                    } else {
-                        let (lo, hi) = shadow.split_at_mut(a);
-                        (&hi[0], &mut lo[b])
-                    };
-                    let mut full = before;
-                    assert_eq!(changed, full.merge(from), "seed {seed}: changed counts");
-                    to.merge(from);
-                    assert_eq!(real[b], *to, "seed {seed}: delta merge == whole merge");
-                    assert_eq!(real[b], full);
-                    // Sending again right away has nothing to say.
-                    assert!(bounds[a].delta_for(b as u32, &real[a]).is_empty());
+                    whole += slots(copy);
                 }
             }
             assert!(
                 sent * 2 < whole,
                 "deltas carry a fraction: {sent} of {whole}"
             );
+            assert!(
+                history.delta(1_000, &digest(&know[0])).is_err(),
+                "no such snapshot"
+            );
         }
     }
 
-    /// The swarm's exchange, in a group: the decider merges every peer's reply, then one push
-    /// for all; each receiver notes the whole group as synced. Over many random exchanges every
-    /// robot ends equal to a shadow that merged whole knowledge, and once a group has synced,
-    /// its next exchange carries only what changed since.
     #[test]
-    fn group_exchanges_with_synced_bounds_equal_whole_knowledge_merges() {
-        for seed in 0..20 {
-            let env = Env::new(&Preset::Bigcam.generate(10, 7, seed));
-            let m = env.robots as usize;
-            let mut rng = StableRng::new(seed, Stream::Robot(77));
-            let mut real = vec![Knowledge::initial(&env); m];
-            let mut shadow = real.clone();
-            let mut bounds = vec![PeerBounds::new(&env); m];
-            for event in 0..300u64 {
-                let r = rng.below(m as u64) as usize;
-                let stamp = Stamp::new(event as f64, event);
-                // The decider's own new records.
-                let rec = RobotRecord {
-                    target: Some(Target::Task(1 + rng.below(10) as u32)),
-                    departure: event as f64,
-                    arrival: event as f64 + rng.unit(),
-                    dest: Point::new(rng.unit(), rng.unit()),
-                    range_after: rng.unit(),
-                    payload: rng.below(6) as u32,
-                    retired: false,
-                    stamp,
-                };
-                let task = TaskRecord {
-                    remaining: rng.below(10) as u32,
-                    observed_at: event as f64,
-                    stamp,
-                };
-                let id = 1 + rng.below(10) as u32;
-                for k in [&mut real[r], &mut shadow[r]] {
-                    k.offer_task(id, task);
-                }
-                // Peers in range: a random subset.
-                let peers: Vec<u32> = (0..m as u32)
-                    .filter(|&k| k as usize != r && rng.below(3) > 0)
-                    .collect();
-                for &k in &peers {
-                    let d = bounds[k as usize].delta_for(r as u32, &real[k as usize]);
-                    d.merge_into(&mut real[r]).expect("ids");
-                    bounds[r].received(k, &d);
-                    let from = shadow[k as usize].clone();
-                    shadow[r].merge(&from);
-                }
-                for k in [&mut real[r], &mut shadow[r]] {
-                    k.offer_robot(r as u32, rec);
-                }
-                assert_eq!(real[r], shadow[r], "seed {seed} event {event}: decider");
-                let push = bounds[r].delta_for_all(&peers, &real[r]);
-                for &k in &peers {
-                    let k = k as usize;
-                    push.merge_into(&mut real[k]).expect("ids");
-                    bounds[k].received(r as u32, &push);
-                    let group: Vec<u32> = std::iter::once(r as u32)
-                        .chain(peers.iter().copied())
-                        .filter(|&j| j as usize != k)
-                        .collect();
-                    bounds[k].synced(&group, &real[k]);
-                    let from = shadow[r].clone();
-                    shadow[k].merge(&from);
-                    assert_eq!(real[k], shadow[k], "seed {seed} event {event}: peer {k}");
-                }
-                // Right after a sync the group has nothing to tell each other.
-                if let [a, b, ..] = peers[..] {
-                    assert!(bounds[a as usize]
-                        .delta_for(b, &real[a as usize])
-                        .is_empty());
-                }
-            }
-        }
+    fn a_pull_with_a_wrong_digest_or_snapshot_is_refused() {
+        let env = Env::new(&Preset::Bigcam.generate(3, 2, 1));
+        let know = Knowledge::initial(&env);
+        let mut history = History::new(&know);
+        history.record(4, &know);
+        assert_eq!(
+            history.delta(4, &[0; 4]),
+            Err(PullError::Digest { found: 4, slots: 5 })
+        );
+        assert_eq!(history.delta(4, &digest(&know)), Ok(Delta::default()));
+        let e = history.delta(3, &digest(&know)).expect_err("no snapshot 3");
+        assert_eq!(e.to_string(), "no snapshot of event 3 is kept (kept: 4)");
+        history.forget_before(5);
+        assert!(history.snapshot(4).is_err());
     }
 
     #[test]

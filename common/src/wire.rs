@@ -12,7 +12,7 @@ use crate::delta::Delta;
 use crate::world::{Action, Event};
 
 /// The version this build speaks; first in every message.
-pub const WIRE_VERSION: u16 = 3;
+pub const WIRE_VERSION: u16 = 4;
 
 /// Measurements a robot-node reports when the run ends. Wall-clock figures, kept out of the
 /// decision log.
@@ -31,31 +31,34 @@ pub struct NodeStats {
 }
 
 /// Every message of the swarm protocol. `index` is always the decision event's index.
+///
+/// Knowledge moves by deferred delivery (docs/swarm.md): after event x, every robot that took
+/// part in it knows K_x, the decider's knowledge after its decision, but only the decider holds
+/// it; the others are sent it when it is next needed, by the robot that needs it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Msg {
-    /// World to robot `event.robot`: your decision event; `peers` are the robots within comm
-    /// range of you at its time, ascending (they all get your push); `ask` (a subset, ascending)
-    /// are those called, whose reply to wait for: each other peer took part last in the same
-    /// event as you, so it holds exactly your knowledge. `pushes`: how many pushes you have been
-    /// sent before this event; merge them all first (the barrier).
+    /// World to robot `event.robot`: your decision event. `fetch`: (holder, x) pairs, holders
+    /// ascending: the knowledge K_x of the robots in your comm range (yours included) that you
+    /// do not hold yet, each held by the robot that decided event x; `Pull` it from each holder
+    /// and merge the replies before you decide. `keep`: you will not be asked for a snapshot of
+    /// an event before it, so you may forget what only those needed.
     Event {
         event: Event,
-        peers: Vec<u32>,
-        ask: Vec<u32>,
-        pushes: u64,
+        fetch: Vec<(u32, u64)>,
+        keep: u64,
     },
-    /// World to a robot in `ask` of event `index`: robot `robot` decides at `time`; once you
-    /// have merged `pushes` pushes, reply, and expect its push.
-    Call {
+    /// A deciding robot to the holder of a snapshot: for my event `index`, send me the records
+    /// of your knowledge as it was right after your decision of event `snapshot` that are newer
+    /// than mine. `digest[slot]` is the event index of my record's stamp per slot (robots, then
+    /// tasks).
+    Pull {
         index: u64,
-        robot: u32,
-        time: f64,
-        pushes: u64,
+        from: u32,
+        snapshot: u64,
+        digest: Vec<i64>,
     },
-    /// A called robot to the deciding one: what it knows that the decider may lack.
+    /// A holder to the deciding robot that pulled: the records it lacks.
     Reply { index: u64, from: u32, delta: Delta },
-    /// The deciding robot, after its choice, to each robot that replied: what it may lack.
-    Push { index: u64, from: u32, delta: Delta },
     /// The deciding robot to the world.
     Choice {
         index: u64,
@@ -73,23 +76,6 @@ pub enum Msg {
         fallbacks: u64,
         stats: NodeStats,
     },
-    /// World to every robot at once (the broadcast key): a `Call` for each robot in `peers`,
-    /// with `pushes[n]` for `peers[n]`; the others ignore it. Used when most robots are called.
-    CallAll {
-        index: u64,
-        robot: u32,
-        time: f64,
-        peers: Vec<u32>,
-        pushes: Vec<u64>,
-    },
-    /// The deciding robot to every robot at once: a `Push` for each robot in `peers` (one delta
-    /// that covers what any of them may lack); the others ignore it.
-    PushAll {
-        index: u64,
-        from: u32,
-        peers: Vec<u32>,
-        delta: Delta,
-    },
 }
 
 impl Msg {
@@ -97,14 +83,11 @@ impl Msg {
     pub fn kind(&self) -> &'static str {
         match self {
             Msg::Event { .. } => "Event",
-            Msg::Call { .. } => "Call",
+            Msg::Pull { .. } => "Pull",
             Msg::Reply { .. } => "Reply",
-            Msg::Push { .. } => "Push",
             Msg::Choice { .. } => "Choice",
             Msg::Stop { .. } => "Stop",
             Msg::Bye { .. } => "Bye",
-            Msg::CallAll { .. } => "CallAll",
-            Msg::PushAll { .. } => "PushAll",
         }
     }
 }
@@ -162,11 +145,11 @@ mod tests {
 
     fn samples() -> Vec<Msg> {
         vec![
-            Msg::Call {
+            Msg::Pull {
                 index: 7,
-                robot: 3,
-                time: 12.5,
-                pushes: 4,
+                from: 3,
+                snapshot: 5,
+                digest: vec![-1, 4, 300],
             },
             Msg::Event {
                 event: Event {
@@ -180,9 +163,8 @@ mod tests {
                     }),
                     wait_until: None,
                 },
-                peers: vec![0, 5],
-                ask: vec![5],
-                pushes: 1,
+                fetch: vec![(0, 17), (5, 299)],
+                keep: 250,
             },
             Msg::Reply {
                 index: 1,
@@ -211,11 +193,6 @@ mod tests {
                     )],
                 },
             },
-            Msg::Push {
-                index: 8,
-                from: 0,
-                delta: Delta::default(),
-            },
             Msg::Choice {
                 index: 9,
                 robot: 1,
@@ -241,19 +218,6 @@ mod tests {
                     max_rss_kib: 300,
                 },
             },
-            Msg::CallAll {
-                index: 5,
-                robot: 1,
-                time: 0.5,
-                peers: vec![0, 2],
-                pushes: vec![3, 0],
-            },
-            Msg::PushAll {
-                index: 5,
-                from: 1,
-                peers: vec![0, 2],
-                delta: Delta::default(),
-            },
         ]
     }
 
@@ -270,14 +234,15 @@ mod tests {
     fn golden_bytes() {
         let hex = |m: &Msg| -> String { encode(m).iter().map(|b| format!("{b:02x}")).collect() };
         let s = samples();
-        // Version 3 (LE u16), variant 1 (Call), index 7, robot 3, 12.5 as LE f64, pushes 4.
-        assert_eq!(hex(&s[0]), "0300010703000000000000294004");
+        // Version 4 (LE u16), variant 1 (Pull), index 7, from 3, snapshot 5, digest of 3
+        // zigzag varints: -1 -> 01, 4 -> 08, 300 -> 600 = d8 04.
+        assert_eq!(hex(&s[0]), "040001070305030108d804");
         // Variant 0 (Event): index 300 (varint ac 02), time 1.0, robot 2, Some(task 4,
-        // delivered 2, remaining 0), wait_until None, peers [0, 5], ask [5],
-        // pushes 1.
+        // delivered 2, remaining 0), wait_until None, fetch [(0, 17), (5, 299 = ab 02)],
+        // keep 250 (fa 01).
         assert_eq!(
             hex(&s[1]),
-            "030000ac02000000000000f03f020104020000020005010501"
+            "040000ac02000000000000f03f02010402000002001105ab02fa01"
         );
         // Variant 2 (Reply): index 1, from 1, one robot record (robot 0: Some(Task(2)),
         // departure 0, arrival 2, dest (0.5, -1), range 4, payload 6, not retired, stamp
@@ -285,29 +250,27 @@ mod tests {
         assert_eq!(
             hex(&s[2]),
             concat!(
-                "0300020101010001010200000000000000000000000000000040000000000000e03f0000",
+                "0400020101010001010200000000000000000000000000000040000000000000e03f0000",
                 "00000000f0bf00000000000010400600000000000000000001010903000000000000d03f",
                 "000000000000d03f04",
             )
         );
-        assert_eq!(hex(&s[3]), "03000308000000");
-        assert_eq!(hex(&s[4]), "0300040901020000000000000840");
-        assert_eq!(hex(&s[5]), "0300040a010011");
-        assert_eq!(hex(&s[6]), "030005010178");
-        // Variant 6 (Bye): robot 4, policy "expert" (length 6, then UTF-8), fallbacks 2, stats
+        // Variant 3 (Choice): index 9, robot 1, Wait (variant 2) until 3.0; then Task 17.
+        assert_eq!(hex(&s[3]), "0400030901020000000000000840");
+        assert_eq!(hex(&s[4]), "0400030a010011");
+        // Variant 4 (Stop): Some("x").
+        assert_eq!(hex(&s[5]), "040004010178");
+        // Variant 5 (Bye): robot 4, policy "expert" (length 6, then UTF-8), fallbacks 2, stats
         // (messages 1, bytes 2, decisions 3, one time 0.5, RSS 300).
         assert_eq!(
-            hex(&s[7]),
+            hex(&s[6]),
             concat!(
-                "03000604",
+                "04000504",
                 "06657870657274",
                 "02",
                 "01020301000000000000e03fac02"
             )
         );
-        // Variant 7 (CallAll): index 5, robot 1, 0.5, peers [0, 2], pushes [3, 0].
-        assert_eq!(hex(&s[8]), "0300070501000000000000e03f020002020300");
-        assert_eq!(hex(&s[9]), "03000805010200020000");
     }
 
     #[test]
@@ -328,7 +291,7 @@ mod tests {
         assert_eq!(decode(&bytes), Err(WireError::Trailing(1)));
         assert_eq!(decode(&[1]), Err(WireError::Short(1)));
         assert_eq!(decode(&[]), Err(WireError::Short(0)));
-        assert!(matches!(decode(&[3, 0, 99]), Err(WireError::Body(_))));
+        assert!(matches!(decode(&[4, 0, 99]), Err(WireError::Body(_))));
     }
 
     /// Garbage never panics: random bytes, and every truncation and single-byte corruption of
@@ -357,7 +320,7 @@ mod tests {
             }
         }
         // A huge announced length must not allocate it.
-        let bytes = [3, 0, 2, 1, 1, 0xff, 0xff, 0xff, 0xff, 0x0f];
+        let bytes = [4, 0, 2, 1, 1, 0xff, 0xff, 0xff, 0xff, 0x0f];
         assert!(decode(&bytes).is_err());
     }
 }

@@ -148,7 +148,6 @@ struct Links {
     session: zenoh::Session,
     world: zenoh::key_expr::KeyExpr<'static>,
     robots: Vec<zenoh::key_expr::KeyExpr<'static>>,
-    all: zenoh::key_expr::KeyExpr<'static>,
 }
 
 impl Links {
@@ -156,7 +155,6 @@ impl Links {
         match to {
             Dest::World => &self.world,
             Dest::Robot(k) => &self.robots[k as usize],
-            Dest::AllRobots => &self.all,
         }
     }
 }
@@ -243,7 +241,6 @@ pub async fn serve(
         robots: (0..m)
             .map(|k| net::key(keys.robot(k)))
             .collect::<anyhow::Result<Vec<_>>>()?,
-        all: net::key(keys.all_robots())?,
     });
     let shared = Arc::new(Mutex::new(Shared {
         node,
@@ -254,7 +251,7 @@ pub async fn serve(
         over: false,
     }));
     let (tx, mut rx) = mpsc::unbounded_channel();
-    // The robot's own key; messages to every robot come on it too (see `Keys::all_robots`).
+    // The robot's own key: the world and its peers send to it.
     let _sub = {
         let (shared, links, tx) = (shared.clone(), links.clone(), tx.clone());
         net.subscribe(&keys.robot(me), move |bytes| {

@@ -239,9 +239,17 @@ impl Links {
     fn send(&self, s: &mut Shared, to: Dest, msg: &Msg) -> anyhow::Result<()> {
         let key = match to {
             Dest::Robot(k) => &self.robots[k as usize],
-            Dest::AllRobots => &self.all,
             Dest::World => unreachable!("the world does not send to itself"),
         };
+        self.put(s, key, msg)
+    }
+
+    fn put(
+        &self,
+        s: &mut Shared,
+        key: &zenoh::key_expr::KeyExpr<'static>,
+        msg: &Msg,
+    ) -> anyhow::Result<()> {
         let n = net::send(&self.session, key, msg)?;
         s.stats.world_messages += 1;
         s.stats.world_bytes += n as u64;
@@ -255,13 +263,9 @@ impl Links {
             Some(_) => Phase::Over,
             None => Phase::Stopping,
         };
-        for k in 0..self.robots.len() as u32 {
-            let stop = Msg::Stop {
-                error: text.clone(),
-            };
-            if let Err(e) = self.send(s, Dest::Robot(k), &stop) {
-                warn!("{e:#}");
-            }
+        // One put on the key that matches every robot's own key.
+        if let Err(e) = self.put(s, &self.all, &Msg::Stop { error: text }) {
+            warn!("{e:#}");
         }
     }
 

@@ -1,13 +1,21 @@
 //! The world's side of the swarm protocol, with no I/O: it owns `mrta_common::world::World`
 //! (truth and clock), names who is in comm range at each event (the radio channel), and applies
 //! the choices the robots send. It passes no knowledge between robots.
+//!
+//! Besides the truth it keeps channel metadata, no knowledge: per robot, the last event it
+//! took part in (as decider or in range), and per event, who decided it. After event x every
+//! robot that took part in it knows K_x, the decider's knowledge right after its decision, and
+//! the decider holds it (docs/swarm.md, "deferred delivery"). So the world can tell a decider
+//! where the knowledge of the robots in its range is held, without ever seeing it.
+
+use std::collections::{BTreeMap, BTreeSet};
 
 use mrta_common::env::Env;
 use mrta_common::local::Episode;
 use mrta_common::result::Decision;
 use mrta_common::wire::Msg;
 use mrta_common::world::{Action, Event, World};
-use mrta_robot_node::node::{broadcast, Dest, Out, Refused};
+use mrta_robot_node::node::{Dest, Out, Refused};
 
 /// The world-sim's state between messages.
 #[derive(Debug)]
@@ -20,25 +28,30 @@ pub struct Referee {
     /// Per robot, the index of the last event it took part in (decider or in range); `None`
     /// before its first: everyone starts with the same knowledge.
     last: Vec<Option<u64>>,
-    /// Replies asked for so far.
-    asked: u64,
-    /// Per robot, how many pushes it has been sent (events it was in range of the decider).
-    pushes: Vec<u64>,
+    /// Per event so far, its decider, and how many robots' last event it is.
+    decider: Vec<u32>,
+    refs: Vec<u32>,
+    /// Per robot, the events it decided that are still some robot's last event: the
+    /// snapshots it may be asked for.
+    live: Vec<BTreeSet<u64>>,
+    /// Pulls the deciders were told to make so far.
+    pulls: u64,
 }
 
 impl Referee {
     pub fn new(env: Env) -> Self {
         let world = World::new(&env);
-        let last = vec![None; env.robots as usize];
-        let pushes = vec![0; env.robots as usize];
+        let m = env.robots as usize;
         Referee {
             env,
             world,
             decisions: Vec::new(),
             current: None,
-            last,
-            asked: 0,
-            pushes,
+            last: vec![None; m],
+            decider: Vec::new(),
+            refs: Vec::new(),
+            live: vec![BTreeSet::new(); m],
+            pulls: 0,
         }
     }
 
@@ -55,82 +68,80 @@ impl Referee {
         self.current.as_ref()
     }
 
-    /// Takes the next event and appends its messages to `out`: a `Call` to every robot within
-    /// comm range of the decider at the event's time (true positions) whose knowledge may
-    /// differ from the decider's, then the decider's `Event`. `None` when the episode is over.
+    /// Where robot k's knowledge is held: (the decider of its last event, that event), or
+    /// `None` while it still has the initial knowledge.
+    pub fn held(&self, k: u32) -> Option<(u32, u64)> {
+        let x = self.last[k as usize]?;
+        Some((self.decider[x as usize], x))
+    }
+
+    /// Takes the next event and appends its message to `out`: the decider's `Event`, which
+    /// names where the knowledge of every robot within comm range of it at the event's time
+    /// (true positions), its own included, is held, when the decider does not hold it. `None`
+    /// when the episode is over.
     ///
-    /// Knowledge changes only when a robot takes part in an event, and after event e every
-    /// participant holds the decider's knowledge after its decision. So a peer whose last event
-    /// is the decider's last event holds exactly what the decider holds: its reply would be
-    /// empty, and it is not called (`ask` leaves it out). It still gets the decider's push; its
-    /// next call or event says how many pushes it must have merged first.
+    /// Robot k knows K_x for x = last(k), held by d(x). The decider r holds its own latest
+    /// snapshot, which covers every earlier one of its own, so holders other than r are named,
+    /// each once, with the latest x it holds of the ones needed (its snapshots grow too).
     pub fn start_next(&mut self, out: &mut Vec<Out>) -> Option<Event> {
         debug_assert!(self.current.is_none(), "the last choice was applied");
         let ev = self.world.next_event(&self.env)?;
+        assert_eq!(
+            ev.index as usize,
+            self.decider.len(),
+            "events are numbered in order"
+        );
         let r = ev.robot as usize;
         let t = ev.time;
         let here = self.world.robots[r].leg.position(t);
-        let peers: Vec<u32> = (0..self.world.robots.len())
+        let group: Vec<usize> = (0..self.world.robots.len())
             .filter(|&k| {
-                k != r
-                    && self
+                k == r
+                    || self
                         .env
                         .in_comm_range(here, self.world.robots[k].leg.position(t))
             })
-            .map(|k| k as u32)
             .collect();
-        let ask: Vec<u32> = peers
-            .iter()
-            .copied()
-            .filter(|&k| self.last[k as usize] != self.last[r])
-            .collect();
-        self.asked += ask.len() as u64;
-        if broadcast(ask.len(), self.env.robots) {
-            out.push(Out {
-                to: Dest::AllRobots,
-                msg: Msg::CallAll {
-                    index: ev.index,
-                    robot: ev.robot,
-                    time: t,
-                    peers: ask.clone(),
-                    pushes: ask.iter().map(|&k| self.pushes[k as usize]).collect(),
-                },
-            });
-        } else {
-            for &k in &ask {
-                out.push(Out {
-                    to: Dest::Robot(k),
-                    msg: Msg::Call {
-                        index: ev.index,
-                        robot: ev.robot,
-                        time: t,
-                        pushes: self.pushes[k as usize],
-                    },
-                });
+        let mut fetch = BTreeMap::new();
+        for &k in &group {
+            if let Some(x) = self.last[k] {
+                let h = self.decider[x as usize];
+                if h != ev.robot {
+                    let latest = fetch.entry(h).or_insert(x);
+                    *latest = x.max(*latest);
+                }
             }
         }
-        let pushes = self.pushes[r];
-        for &k in &peers {
-            self.pushes[k as usize] += 1;
-            self.last[k as usize] = Some(ev.index);
+        self.pulls += fetch.len() as u64;
+        // Everyone in the group now knows K_e, held by r.
+        self.decider.push(ev.robot);
+        self.refs.push(group.len() as u32);
+        self.live[r].insert(ev.index);
+        for &k in &group {
+            if let Some(x) = self.last[k].replace(ev.index) {
+                let refs = &mut self.refs[x as usize];
+                *refs -= 1;
+                if *refs == 0 {
+                    self.live[self.decider[x as usize] as usize].remove(&x);
+                }
+            }
         }
-        self.last[r] = Some(ev.index);
+        let keep = self.live[r].first().copied().unwrap_or(ev.index);
         out.push(Out {
             to: Dest::Robot(ev.robot),
             msg: Msg::Event {
                 event: ev,
-                peers,
-                ask,
-                pushes,
+                fetch: fetch.into_iter().collect(),
+                keep,
             },
         });
         self.current = Some(ev);
         Some(ev)
     }
 
-    /// Replies asked for so far (peers whose knowledge may differ from the decider's).
-    pub fn asked(&self) -> u64 {
-        self.asked
+    /// Pulls the deciders were told to make so far.
+    pub fn pulls(&self) -> u64 {
+        self.pulls
     }
 
     fn refuse(&self, why: String) -> Refused {
@@ -205,17 +216,14 @@ mod tests {
 
     impl Bus {
         fn push(&mut self, from: usize, o: Out) {
-            let to: Vec<usize> = match o.to {
-                Dest::World => vec![self.m],
-                Dest::Robot(k) => vec![k as usize],
-                Dest::AllRobots => (0..self.m).filter(|&k| k != from).collect(),
+            let to = match o.to {
+                Dest::World => self.m,
+                Dest::Robot(k) => k as usize,
             };
             let bytes = wire::encode(&o.msg);
             self.bytes += bytes.len();
             self.messages += 1;
-            for t in to {
-                self.links[from * (self.m + 1) + t].push_back(bytes.clone());
-            }
+            self.links[from * (self.m + 1) + to].push_back(bytes);
         }
     }
 
@@ -282,21 +290,31 @@ mod tests {
                 }
             }
         }
-        // Pushes of the last event may still be in flight: deliver them.
-        for l in 0..bus.links.len() {
-            while let Some(bytes) = bus.links[l].pop_front() {
-                let to = l % (m + 1);
-                assert!(to < m, "no choice after the end");
-                let msg = wire::decode(&bytes).expect("own encoding decodes");
-                nodes[to].handle(msg, &mut out).expect("accepted");
-                assert!(out.is_empty(), "nothing to answer after the end");
-            }
-        }
-        let asked = referee.asked();
+        // Nothing is in flight after the last choice: no process is woken for nothing.
+        assert!(
+            bus.links.iter().all(VecDeque::is_empty),
+            "messages after the end"
+        );
+        let pulls = referee.pulls();
+        let decisions = referee.decisions.len() as u64;
         if scenario.comm_range.is_none() {
-            // Everyone is in range at every event, so everyone always holds the same knowledge:
-            // no reply is ever asked for.
-            assert_eq!(asked, 0, "replies asked with unlimited range");
+            // Everyone is in range at every event, so everyone's knowledge is the last
+            // event's: at most one pull per decision, from the last decider.
+            assert!(
+                pulls <= decisions,
+                "{pulls} pulls for {decisions} decisions"
+            );
+        }
+        // Every robot's knowledge, where it is held, is exactly what its local twin knows.
+        for twin in &twins {
+            let know = match referee.held(twin.id) {
+                Some((h, x)) => nodes[h as usize]
+                    .history()
+                    .snapshot(x)
+                    .expect("the snapshot is kept"),
+                None => nodes[twin.id as usize].brain().know.clone(),
+            };
+            assert_eq!(know, twin.know, "robot {}", twin.id);
         }
         let episode = referee.into_episode();
         assert_eq!(episode.decisions.len(), reference.decisions.len());
@@ -309,12 +327,8 @@ mod tests {
             assert_eq!(a, b, "decision {n}");
             assert_eq!(a.time.to_bits(), b.time.to_bits(), "decision {n} time bits");
         }
-        // Every robot ends knowing exactly what its local twin knows.
-        for (node, twin) in nodes.iter().zip(&twins) {
-            assert_eq!(node.brain().know, twin.know, "robot {}", twin.id);
-        }
         eprintln!(
-            "{preset:?} {tasks}x{robots} seed {seed}: {} decisions, {:.1} messages and {:.0} bytes per decision, {asked} replies asked",
+            "{preset:?} {tasks}x{robots} seed {seed}: {} decisions, {:.1} messages and {:.0} bytes per decision, {pulls} pulls",
             episode.decisions.len(),
             bus.messages as f64 / episode.decisions.len() as f64,
             bus.bytes as f64 / episode.decisions.len() as f64
@@ -336,7 +350,7 @@ mod tests {
         }
         swarm_equals_local(Preset::Capamtd, 100, 12, 4, "expert");
         swarm_equals_local(Preset::Capamtd, 40, 8, 5, "feas-rnd");
-        // Pushes of different events reach a robot out of order: more interleavings.
+        // Many holders per event, snapshots kept for long: more interleavings.
         for seed in 10..20 {
             swarm_equals_local(Preset::Capamtd, 60, 10, seed, "expert");
         }
@@ -349,11 +363,10 @@ mod tests {
         assert!(referee.choice(0, 0, Action::Depot).is_err());
         let mut out = Vec::new();
         let ev = referee.start_next(&mut out).expect("event 0");
-        // Everyone starts with the same knowledge: robot 1 is in range but not called.
+        // Everyone starts with the same knowledge: nothing to fetch.
         assert_eq!(out.len(), 1, "the event to robot 0 only");
         assert!(
-            matches!(&out[0].msg, Msg::Event { peers, ask, pushes: 0, .. }
-                if peers == &[1] && ask.is_empty()),
+            matches!(&out[0].msg, Msg::Event { fetch, keep: 0, .. } if fetch.is_empty()),
             "{out:?}"
         );
         assert!(referee
