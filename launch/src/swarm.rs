@@ -88,6 +88,13 @@ impl SwarmRun {
     }
 }
 
+/// zenoh's threads in a child (see the constant), unless the user set ZENOH_RUNTIME.
+fn zenoh_runtime(cmd: &mut Command) {
+    if std::env::var_os("ZENOH_RUNTIME").is_none() {
+        cmd.env("ZENOH_RUNTIME", mrta_robot_node::net::SWARM_ZENOH_RUNTIME);
+    }
+}
+
 /// A port that was free a moment ago on 127.0.0.1.
 pub fn free_port() -> anyhow::Result<u16> {
     let l = TcpListener::bind("127.0.0.1:0").context("cannot find a free TCP port")?;
@@ -235,10 +242,7 @@ impl Launch {
         }
         cmd.arg("--epsilon")
             .arg(self.opts.sampling.epsilon.to_string());
-        // zenoh's threads in a robot (see the constant), unless the user set ZENOH_RUNTIME.
-        if std::env::var_os("ZENOH_RUNTIME").is_none() {
-            cmd.env("ZENOH_RUNTIME", mrta_robot_node::net::ROBOT_ZENOH_RUNTIME);
-        }
+        zenoh_runtime(&mut cmd);
         cmd.arg("--connect")
             .arg(&self.endpoint)
             .stdout(Stdio::null())
@@ -253,6 +257,7 @@ impl Launch {
         let mut cmd = Command::new(&self.program);
         cmd.arg("world-sim");
         self.common_args(&mut cmd);
+        zenoh_runtime(&mut cmd);
         for e in &self.opts.zenoh.listen {
             cmd.arg("--listen").arg(e);
         }
@@ -437,6 +442,9 @@ pub struct SwarmBenchRow {
     pub episode_seconds: f64,
     /// Swarm: from starting the world-sim to every child having exited.
     pub total_seconds: f64,
+    /// Swarm: the robots' decisions alone (knowledge to action, summed over robots); the
+    /// rest of the episode is messaging.
+    pub decide_seconds: f64,
     pub messages_per_decision: f64,
     pub bytes_per_decision: f64,
     /// The largest robot-node peak RSS (VmHWM), MiB.
@@ -486,6 +494,7 @@ pub fn bench(
             startup_seconds: swarm.startup_seconds,
             episode_seconds: swarm.stats.episode_seconds,
             total_seconds: swarm.total_seconds,
+            decide_seconds: swarm.decision_seconds().iter().sum(),
             messages_per_decision: swarm.stats.messages() as f64 / n,
             bytes_per_decision: swarm.stats.bytes() as f64 / n,
             max_robot_rss_mib: swarm.stats.max_robot_rss_kib() as f64 / 1024.0,
@@ -501,17 +510,18 @@ pub fn bench_table(rows: &[SwarmBenchRow]) -> String {
     let policy = rows.first().map_or("-", |r| r.policy.as_str());
     let mut s = format!(
         "swarm episode vs local engine (policy {policy}; swarm: one run, local: median)\n\
-         preset   size     decisions  local s  startup s  episode s  total s  x local  msgs/dec  bytes/dec  robot RSS MiB  equal\n",
+         preset   size     decisions  local s  startup s  episode s  decide s  total s  x local  msgs/dec  bytes/dec  robot RSS MiB  equal\n",
     );
     for r in rows {
         s.push_str(&format!(
-            "{:<8} {:<8} {:>9}  {:>7.3}  {:>9.3}  {:>9.3}  {:>7.3}  {:>7.1}  {:>8.1}  {:>9.0}  {:>13.1}  {}\n",
+            "{:<8} {:<8} {:>9}  {:>7.3}  {:>9.3}  {:>9.3}  {:>8.3}  {:>7.3}  {:>7.1}  {:>8.1}  {:>9.0}  {:>13.1}  {}\n",
             r.preset,
             format!("{}x{}", r.tasks, r.robots),
             r.decisions,
             r.local_seconds,
             r.startup_seconds,
             r.episode_seconds,
+            r.decide_seconds,
             r.total_seconds,
             r.episode_seconds / r.local_seconds,
             r.messages_per_decision,

@@ -282,11 +282,14 @@ impl Net {
     }
 }
 
-/// zenoh's own threads in a robot-node (the `ZENOH_RUNTIME` variable, read by zenoh at start):
-/// receiving, accepting and timers share one worker, on which the robot also does its work (in
-/// the subscription callback), so that a message costs one thread hop less. Sending keeps its
-/// own thread: a callback that blocks on a full queue must not stop the thread that drains it.
-pub const ROBOT_ZENOH_RUNTIME: &str =
+/// zenoh's own threads in a swarm process (the `ZENOH_RUNTIME` variable, read by zenoh at
+/// start): receiving, accepting and timers share one worker, on which the process also does
+/// its work (in the subscription callback), so that a message costs one thread hop less. In
+/// the world-sim that worker also routes. Sending keeps its own thread: a callback that
+/// blocks on a full queue must not stop the thread that drains it. The swarm is bound by the
+/// latency of its chain of messages, not by throughput: at 500x120 this took the world-sim's
+/// episode about 10 % down (docs/swarm.md).
+pub const SWARM_ZENOH_RUNTIME: &str =
     "(rx: (handover: app), acc: (handover: app), net: (handover: app), app: (worker_threads: 1))";
 
 /// The tokio runtime every swarm process runs on (zenoh needs a multi-thread one).
