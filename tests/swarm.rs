@@ -300,12 +300,12 @@ fn a_launcher_killed_by_sigkill_takes_every_child_with_it() {
 
 /// Bytes that are not a message of this build, and one that is not for its receiver.
 fn garbage() -> Vec<Vec<u8>> {
-    // Well formed, but no robot keeps a snapshot of event 1_000_000 nor has 2 slots.
-    let call = wire::encode(&Msg::Pull {
+    // Well formed, but no robot keeps a snapshot of event 1_000_000.
+    let call = wire::encode(&Msg::Call {
         index: 0,
-        from: 0,
+        robot: 0,
         snapshot: 1_000_000,
-        digest: vec![0, 0],
+        events: vec![(0, 5)],
     });
     let mut foreign = call.clone();
     foreign[..2].copy_from_slice(&(WIRE_VERSION + 1).to_le_bytes());
@@ -324,7 +324,7 @@ fn garbage() -> Vec<Vec<u8>> {
 
 #[test]
 fn malformed_and_foreign_version_messages_on_the_run_keys_crash_nothing() {
-    // Large enough (limited range: pulls and replies at most events) that the run lasts seconds
+    // Large enough (limited range: calls and replies at most events) that the run lasts seconds
     // after its processes are up, far longer than sending the garbage takes; the test checks
     // that the run was still under way when the garbage went out.
     let scenario = Preset::Capamtd.generate(500, 60, 8);

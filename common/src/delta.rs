@@ -1,17 +1,15 @@
 //! Knowledge deltas: what one robot sends another instead of its whole knowledge (SPEC 3 allows
 //! it, "as long as every merge ends the same").
 //!
-//! The robot that needs knowledge sends a [`digest`] of its own: per record slot, the event
-//! index of the stamp it holds. The robot that has the knowledge answers with a [`Delta`]: the
-//! records newer than the digest. Merging keeps the record with the larger stamp, so every
-//! record left out would have been refused by [`Knowledge::merge`] anyway: merging the delta
-//! leaves the receiver exactly as merging the sender's whole knowledge would.
+//! A [`Delta`] holds the records a receiver may lack; merging keeps the record with the larger
+//! stamp, so a record left out that the receiver holds or supersedes changes nothing.
 //!
 //! The swarm defers the delivery of what a decider sends its peers after its choice (SPEC 3
 //! step 3): the decider keeps its knowledge as it was right after each of its decisions (a
-//! [`History`]: the knowledge now and, per slot, the records it replaced and when), and the
-//! robot that next needs one of those snapshots pulls the delta from it. The unit tests below
-//! check both against `Knowledge::merge` on whole copies.
+//! [`History`]: the knowledge now and, per slot, the records it replaced and when), and gives
+//! a robot that next needs one of those snapshots the records it lacks: the world, which knows
+//! who met whom (no knowledge), names the events whose records those are. The unit tests below
+//! check snapshots and deltas against whole copies.
 
 use serde::{Deserialize, Serialize};
 
@@ -77,28 +75,28 @@ impl Delta {
     }
 }
 
-/// Record slots of a knowledge: robots first, then tasks.
-pub fn slots(know: &Knowledge) -> usize {
-    know.robots.len() + know.tasks.len()
-}
-
-/// Per slot (robots, then tasks), the event index of the stamp held: what a robot tells the
-/// holder of some knowledge so that it sends only the newer records.
-pub fn digest(know: &Knowledge) -> Vec<i64> {
-    know.robots
-        .iter()
-        .map(|r| r.stamp.event)
-        .chain(know.tasks.iter().map(|t| t.stamp.event))
-        .collect()
-}
-
-/// Why a holder cannot answer a pull.
+/// Why a holder cannot answer a call.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum PullError {
+pub enum CallError {
     #[error("no snapshot of event {0} is kept (kept: {1})")]
     Snapshot(u64, String),
-    #[error("the digest has {found} slots, the scenario {slots}")]
-    Digest { found: usize, slots: usize },
+    #[error("event ranges are not ascending and disjoint: {0:?}")]
+    Ranges(Vec<(u64, u64)>),
+}
+
+/// Whether `ranges` (inclusive) are ascending and disjoint.
+pub fn ranges_ok(ranges: &[(u64, u64)]) -> bool {
+    ranges.iter().all(|(lo, hi)| lo <= hi) && ranges.windows(2).all(|w| w[0].1 < w[1].0)
+}
+
+/// Whether event `e` (a stamp's event index; -1 for the initial knowledge) is in one of the
+/// ascending disjoint inclusive `ranges`.
+pub fn in_ranges(ranges: &[(u64, u64)], e: i64) -> bool {
+    let Ok(e) = u64::try_from(e) else {
+        return false;
+    };
+    let i = ranges.partition_point(|(_, hi)| *hi < e);
+    ranges.get(i).is_some_and(|(lo, _)| *lo <= e)
 }
 
 /// One robot's knowledge as it was right after each of its decisions still wanted: the
@@ -177,16 +175,16 @@ impl History {
         past.get(i).map_or(now, |(_, r)| r)
     }
 
-    fn check(&self, event: u64) -> Result<(), PullError> {
+    fn check(&self, event: u64) -> Result<(), CallError> {
         if self.snapshots.contains(&event) {
             return Ok(());
         }
         let kept: Vec<String> = self.snapshots.iter().map(u64::to_string).collect();
-        Err(PullError::Snapshot(event, kept.join(", ")))
+        Err(CallError::Snapshot(event, kept.join(", ")))
     }
 
     /// The knowledge right after the decision of `event`.
-    pub fn snapshot(&self, event: u64) -> Result<Knowledge, PullError> {
+    pub fn snapshot(&self, event: u64) -> Result<Knowledge, CallError> {
         self.check(event)?;
         Ok(Knowledge {
             robots: (self.now.robots.iter().zip(&self.robots))
@@ -198,41 +196,23 @@ impl History {
         })
     }
 
-    /// The records of the snapshot of `event` newer than `digest` (see [`digest`]).
-    pub fn delta(&self, event: u64, digest: &[i64]) -> Result<Delta, PullError> {
+    /// The records of the snapshot of `event` whose stamp's event is in `ranges` (ascending,
+    /// disjoint, inclusive).
+    pub fn delta(&self, event: u64, ranges: &[(u64, u64)]) -> Result<Delta, CallError> {
         self.check(event)?;
-        let slots = slots(&self.now);
-        if digest.len() != slots {
-            return Err(PullError::Digest {
-                found: digest.len(),
-                slots,
-            });
+        if !ranges_ok(ranges) {
+            return Err(CallError::Ranges(ranges.to_vec()));
         }
-        let (robots, tasks) = digest.split_at(self.now.robots.len());
         let mut delta = Delta::default();
-        for (k, ((now, past), &held)) in self
-            .now
-            .robots
-            .iter()
-            .zip(&self.robots)
-            .zip(robots)
-            .enumerate()
-        {
+        for (k, (now, past)) in self.now.robots.iter().zip(&self.robots).enumerate() {
             let rec = Self::at(past, now, event);
-            if rec.stamp.event > held {
+            if in_ranges(ranges, rec.stamp.event) {
                 delta.robots.push((k as u32, *rec));
             }
         }
-        for (i, ((now, past), &held)) in self
-            .now
-            .tasks
-            .iter()
-            .zip(&self.tasks)
-            .zip(tasks)
-            .enumerate()
-        {
+        for (i, (now, past)) in self.now.tasks.iter().zip(&self.tasks).enumerate() {
             let rec = Self::at(past, now, event);
-            if rec.stamp.event > held {
+            if in_ranges(ranges, rec.stamp.event) {
                 delta.tasks.push((i as u32 + 1, *rec));
             }
         }
@@ -287,8 +267,9 @@ mod tests {
 
     /// Robots make records and merge each other's whole knowledge at random; one of them keeps
     /// a history of its knowledge after each of its "decisions" and forgets old ones at random.
-    /// Every kept snapshot equals the copy taken at the time, and the delta it gives against
-    /// any robot's digest, merged, equals merging the whole snapshot, with only newer records.
+    /// Every kept snapshot equals the copy taken at the time; its delta for random event ranges
+    /// holds exactly the copy's records stamped in them; with every event since a robot's
+    /// newest stamp, merging it equals merging the whole copy.
     #[test]
     fn history_snapshots_and_deltas_equal_whole_knowledge_merges() {
         for seed in 0..20 {
@@ -331,44 +312,69 @@ mod tests {
                         copy,
                         "seed {seed} x {x}"
                     );
+                    // Random ranges: exactly the copy's records stamped in them.
+                    let lo = rng.below(x + 1);
+                    let ranges = [(lo, lo + rng.below(3)), (lo + 5, lo + 5 + rng.below(9))];
+                    let delta = history.delta(x, &ranges).expect("kept");
+                    let mut expect = Delta::default();
+                    for (k, r) in copy.robots.iter().enumerate() {
+                        if in_ranges(&ranges, r.stamp.event) {
+                            expect.robots.push((k as u32, *r));
+                        }
+                    }
+                    for (i, t) in copy.tasks.iter().enumerate() {
+                        if in_ranges(&ranges, t.stamp.event) {
+                            expect.tasks.push((i as u32 + 1, *t));
+                        }
+                    }
+                    assert_eq!(delta, expect, "seed {seed} x {x} {ranges:?}");
+                    // Every event: merging equals the whole merge (initial records are
+                    // everyone's); the records after robot b's newest stamp are a fraction.
                     let b = rng.below(m as u64) as usize;
-                    let delta = history.delta(x, &digest(&know[b])).expect("kept");
+                    let delta = history.delta(x, &[(0, x)]).expect("kept");
                     let mut merged = know[b].clone();
                     let mut full = know[b].clone();
-                    let changed = delta.merge_into(&mut merged).expect("ids in range");
-                    assert_eq!(changed, full.merge(copy), "seed {seed}: only newer records");
-                    assert_eq!(changed, delta.len());
+                    delta.merge_into(&mut merged).expect("ids in range");
+                    full.merge(copy);
                     assert_eq!(merged, full, "seed {seed}: delta merge == whole merge");
-                    sent += delta.len();
-                    whole += slots(copy);
+                    let newest = (know[b].robots.iter().map(|r| r.stamp.event))
+                        .chain(know[b].tasks.iter().map(|t| t.stamp.event))
+                        .max()
+                        .unwrap_or(-1);
+                    let since = (newest + 1) as u64;
+                    let recent = history.delta(x, &[(since, x.max(since))]).expect("kept");
+                    sent += recent.len();
+                    whole += copy.robots.len() + copy.tasks.len();
                 }
             }
             assert!(
                 sent * 2 < whole,
-                "deltas carry a fraction: {sent} of {whole}"
+                "recent records are a fraction: {sent} of {whole}"
             );
-            assert!(
-                history.delta(1_000, &digest(&know[0])).is_err(),
-                "no such snapshot"
-            );
+            assert!(history.delta(1_000, &[]).is_err(), "no such snapshot");
         }
     }
 
     #[test]
-    fn a_pull_with_a_wrong_digest_or_snapshot_is_refused() {
+    fn a_call_with_bad_ranges_or_snapshot_is_refused() {
         let env = Env::new(&Preset::Bigcam.generate(3, 2, 1));
         let know = Knowledge::initial(&env);
         let mut history = History::new(&know);
         history.record(4, &know);
-        assert_eq!(
-            history.delta(4, &[0; 4]),
-            Err(PullError::Digest { found: 4, slots: 5 })
-        );
-        assert_eq!(history.delta(4, &digest(&know)), Ok(Delta::default()));
-        let e = history.delta(3, &digest(&know)).expect_err("no snapshot 3");
+        for bad in [vec![(3, 2)], vec![(0, 2), (2, 5)], vec![(4, 6), (0, 1)]] {
+            assert_eq!(history.delta(4, &bad), Err(CallError::Ranges(bad.clone())));
+        }
+        assert_eq!(history.delta(4, &[(0, 4)]), Ok(Delta::default()));
+        let e = history.delta(3, &[]).expect_err("no snapshot 3");
         assert_eq!(e.to_string(), "no snapshot of event 3 is kept (kept: 4)");
         history.forget_before(5);
         assert!(history.snapshot(4).is_err());
+        assert!(in_ranges(&[(2, 3), (7, 7)], 7));
+        assert!(!in_ranges(&[(2, 3), (7, 7)], 5));
+        assert!(
+            !in_ranges(&[(0, 3)], -1),
+            "the initial knowledge is everyone's"
+        );
     }
 
     #[test]

@@ -34,30 +34,28 @@ pub struct NodeStats {
 ///
 /// Knowledge moves by deferred delivery (docs/swarm.md): after event x, every robot that took
 /// part in it knows K_x, the decider's knowledge after its decision, but only the decider holds
-/// it; the others are sent it when it is next needed, by the robot that needs it.
+/// it; whoever needs it next is sent what it lacks of it, by the decider.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Msg {
-    /// World to robot `event.robot`: your decision event. `fetch`: (holder, x) pairs, holders
-    /// ascending: the knowledge K_x of the robots in your comm range (yours included) that you
-    /// do not hold yet, each held by the robot that decided event x; `Pull` it from each holder
-    /// and merge the replies before you decide. `keep`: you will not be asked for a snapshot of
-    /// an event before it, so you may forget what only those needed.
+    /// World to robot `event.robot`: your decision event. `from`: the robots (ascending) that
+    /// hold knowledge of robots in your comm range (yours included) that you lack; each is
+    /// called and sends you a `Reply`: merge them all before you decide. `keep`: you will not
+    /// be asked for a snapshot of an event before it, so you may forget what only those needed.
     Event {
         event: Event,
-        fetch: Vec<(u32, u64)>,
+        from: Vec<u32>,
         keep: u64,
     },
-    /// A deciding robot to the holder of a snapshot: for my event `index`, send me the records
-    /// of your knowledge as it was right after your decision of event `snapshot` that are newer
-    /// than mine. `digest[slot]` is the event index of my record's stamp per slot (robots, then
-    /// tasks).
-    Pull {
+    /// World to a holder: robot `robot` decides at event `index`; send it the records of your
+    /// knowledge as it was right after your decision of event `snapshot` that are stamped in
+    /// `events` (inclusive ranges, ascending, disjoint): the events it does not know of.
+    Call {
         index: u64,
-        from: u32,
+        robot: u32,
         snapshot: u64,
-        digest: Vec<i64>,
+        events: Vec<(u64, u64)>,
     },
-    /// A holder to the deciding robot that pulled: the records it lacks.
+    /// A called holder to the deciding robot: the records it lacks.
     Reply { index: u64, from: u32, delta: Delta },
     /// The deciding robot to the world.
     Choice {
@@ -83,7 +81,7 @@ impl Msg {
     pub fn kind(&self) -> &'static str {
         match self {
             Msg::Event { .. } => "Event",
-            Msg::Pull { .. } => "Pull",
+            Msg::Call { .. } => "Call",
             Msg::Reply { .. } => "Reply",
             Msg::Choice { .. } => "Choice",
             Msg::Stop { .. } => "Stop",
@@ -145,11 +143,11 @@ mod tests {
 
     fn samples() -> Vec<Msg> {
         vec![
-            Msg::Pull {
+            Msg::Call {
                 index: 7,
-                from: 3,
+                robot: 3,
                 snapshot: 5,
-                digest: vec![-1, 4, 300],
+                events: vec![(0, 4), (300, 301)],
             },
             Msg::Event {
                 event: Event {
@@ -163,7 +161,7 @@ mod tests {
                     }),
                     wait_until: None,
                 },
-                fetch: vec![(0, 17), (5, 299)],
+                from: vec![0, 5],
                 keep: 250,
             },
             Msg::Reply {
@@ -234,15 +232,14 @@ mod tests {
     fn golden_bytes() {
         let hex = |m: &Msg| -> String { encode(m).iter().map(|b| format!("{b:02x}")).collect() };
         let s = samples();
-        // Version 4 (LE u16), variant 1 (Pull), index 7, from 3, snapshot 5, digest of 3
-        // zigzag varints: -1 -> 01, 4 -> 08, 300 -> 600 = d8 04.
-        assert_eq!(hex(&s[0]), "040001070305030108d804");
+        // Version 4 (LE u16), variant 1 (Call), index 7, robot 3, snapshot 5, events
+        // [(0, 4), (300 = ac 02, 301 = ad 02)].
+        assert_eq!(hex(&s[0]), "040001070305020004ac02ad02");
         // Variant 0 (Event): index 300 (varint ac 02), time 1.0, robot 2, Some(task 4,
-        // delivered 2, remaining 0), wait_until None, fetch [(0, 17), (5, 299 = ab 02)],
-        // keep 250 (fa 01).
+        // delivered 2, remaining 0), wait_until None, from [0, 5], keep 250 (fa 01).
         assert_eq!(
             hex(&s[1]),
-            "040000ac02000000000000f03f02010402000002001105ab02fa01"
+            "040000ac02000000000000f03f020104020000020005fa01"
         );
         // Variant 2 (Reply): index 1, from 1, one robot record (robot 0: Some(Task(2)),
         // departure 0, arrival 2, dest (0.5, -1), range 4, payload 6, not retired, stamp

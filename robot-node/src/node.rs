@@ -4,13 +4,14 @@
 //! SPEC 3's exchange at event e of robot r, with the delivery of step 3 deferred: after event x
 //! every robot that took part in it knows K_x, the decider's knowledge right after its
 //! decision, but only the decider holds it (in its [`History`]). So at event e:
-//! - the world's `Event` names, for the robots in r's range (r included), whose knowledge r
-//!   does not hold yet: pairs (holder h, event x), h the decider of x;
-//! - r begins the event (its arrival), sends each holder a `Pull` with the digest of its own
-//!   knowledge, and each holder answers at once with a `Reply`: the records of its snapshot x
-//!   newer than the digest;
-//! - r merges the replies, decides, keeps its knowledge as the snapshot of e, and sends its
-//!   `Choice`. The robots in range now know K_e; none of them is woken to be told.
+//! - the world's `Event` names the robots that hold knowledge of the robots in r's range (r
+//!   included) that r lacks, and the world `Call`s each of them, naming the snapshot x and the
+//!   events whose records r does not know of;
+//! - each holder answers at once with a `Reply` to r: the records of its snapshot x stamped in
+//!   those events;
+//! - r begins the event (its arrival), merges the replies (some may come before its `Event`),
+//!   decides, keeps its knowledge as the snapshot of e, and sends its `Choice`. The robots in
+//!   range now know K_e; none of them is woken to be told.
 //!
 //! Every merge is a per-record "larger stamp wins", so the order in which replies arrive does
 //! not matter, and r's knowledge when it decides is exactly the local engine's: the merge of
@@ -18,7 +19,7 @@
 
 use std::time::Instant;
 
-use mrta_common::delta::{self, Delta, History};
+use mrta_common::delta::{Delta, History};
 use mrta_common::env::Env;
 use mrta_common::robot::RobotBrain;
 use mrta_common::wire::{Msg, NodeStats};
@@ -38,11 +39,11 @@ pub struct Out {
     pub msg: Msg,
 }
 
-/// This robot's event under way: waiting for the replies of the holders it pulled from.
+/// This robot's event under way: waiting for the replies of the holders the world called.
 #[derive(Debug)]
 struct Own {
     event: Event,
-    /// Holders pulled from, ascending, each with its reply once it came.
+    /// Holders called, ascending, each with its reply once it came.
     replies: Vec<(u32, Option<Delta>)>,
 }
 
@@ -61,6 +62,8 @@ pub struct Node {
     brain: RobotBrain,
     history: History,
     own: Option<Own>,
+    /// Replies that came before their event: (event index, from, delta).
+    early: Vec<(u64, u32, Delta)>,
     /// The last event index the world sent (events come in increasing order).
     last_index: Option<u64>,
     stop: Option<Option<String>>,
@@ -85,6 +88,7 @@ impl Node {
             brain,
             history,
             own: None,
+            early: Vec::new(),
             last_index: None,
             stop: None,
             stats: NodeStats::default(),
@@ -129,20 +133,20 @@ impl Node {
     pub fn handle(&mut self, msg: Msg, out: &mut Vec<Out>) -> Result<(), Refused> {
         let kind = msg.kind();
         match msg {
-            Msg::Event { event, fetch, keep } => self.event(kind, event, fetch, keep, out)?,
-            Msg::Pull {
+            Msg::Event { event, from, keep } => self.event(kind, event, from, keep, out)?,
+            Msg::Call {
                 index,
-                from,
+                robot,
                 snapshot,
-                digest,
+                events,
             } => {
-                self.check_peer(kind, from)?;
+                self.check_peer(kind, robot)?;
                 let delta = self
                     .history
-                    .delta(snapshot, &digest)
+                    .delta(snapshot, &events)
                     .map_err(|e| self.refuse(kind, e.to_string()))?;
                 out.push(Out {
-                    to: Dest::Robot(from),
+                    to: Dest::Robot(robot),
                     msg: Msg::Reply {
                         index,
                         from: self.brain.id,
@@ -151,21 +155,25 @@ impl Node {
                 });
             }
             Msg::Reply { index, from, delta } => {
+                self.check_peer(kind, from)?;
                 delta
                     .check(&self.brain.know)
                     .map_err(|e| self.refuse(kind, e.to_string()))?;
-                let Some(own) = self.own.as_mut().filter(|o| o.event.index == index) else {
-                    return Err(self.refuse(kind, format!("no pull of event {index} is open")));
-                };
-                let Ok(at) = own.replies.binary_search_by_key(&from, |(h, _)| *h) else {
-                    return Err(self.refuse(kind, format!("robot {from} was not pulled from")));
-                };
-                if own.replies[at].1.is_some() {
-                    return Err(self.refuse(kind, format!("a second reply from robot {from}")));
-                }
-                own.replies[at].1 = Some(delta);
-                if own.replies.iter().all(|(_, d)| d.is_some()) {
-                    self.decide(out);
+                match &self.own {
+                    Some(own) if own.event.index == index => self.reply(kind, from, delta, out)?,
+                    _ if self.last_index.is_none_or(|last| index > last) => {
+                        // Its event is still on the way: the call took a shorter path.
+                        if self.early.iter().any(|(e, f, _)| (*e, *f) == (index, from)) {
+                            return Err(
+                                self.refuse(kind, format!("a second reply from robot {from}"))
+                            );
+                        }
+                        if self.early.len() >= self.env.robots as usize {
+                            return Err(self.refuse(kind, "too many replies before their event"));
+                        }
+                        self.early.push((index, from, delta));
+                    }
+                    _ => return Err(self.refuse(kind, format!("event {index} is over"))),
                 }
             }
             Msg::Stop { error } => self.stop = Some(error),
@@ -176,12 +184,36 @@ impl Node {
         Ok(())
     }
 
-    /// This robot's decision event: begin it, then pull what it lacks, or decide at once.
+    /// A reply for the event under way.
+    fn reply(
+        &mut self,
+        kind: &'static str,
+        from: u32,
+        delta: Delta,
+        out: &mut Vec<Out>,
+    ) -> Result<(), Refused> {
+        let Some(own) = self.own.as_mut() else {
+            return Err(self.refuse(kind, "no event is under way"));
+        };
+        let Ok(at) = own.replies.binary_search_by_key(&from, |(h, _)| *h) else {
+            return Err(self.refuse(kind, format!("robot {from} was not called")));
+        };
+        if own.replies[at].1.is_some() {
+            return Err(self.refuse(kind, format!("a second reply from robot {from}")));
+        }
+        own.replies[at].1 = Some(delta);
+        if own.replies.iter().all(|(_, d)| d.is_some()) {
+            self.decide(out);
+        }
+        Ok(())
+    }
+
+    /// This robot's decision event: begin it, then wait for the replies, or decide at once.
     fn event(
         &mut self,
         kind: &'static str,
         event: Event,
-        fetch: Vec<(u32, u64)>,
+        from: Vec<u32>,
         keep: u64,
         out: &mut Vec<Out>,
     ) -> Result<(), Refused> {
@@ -200,14 +232,11 @@ impl Node {
                 ),
             ));
         }
-        if !fetch.windows(2).all(|w| w[0].0 < w[1].0) {
+        if !from.windows(2).all(|w| w[0] < w[1]) {
             return Err(self.refuse(kind, "holders are not ascending"));
         }
-        for &(h, x) in &fetch {
+        for &h in &from {
             self.check_peer(kind, h)?;
-            if x >= event.index {
-                return Err(self.refuse(kind, format!("event {x} is not before this one")));
-            }
         }
         if keep > event.index {
             return Err(self.refuse(kind, format!("keep {keep} is after this event")));
@@ -215,23 +244,22 @@ impl Node {
         self.last_index = Some(event.index);
         self.history.forget_before(keep);
         self.brain.begin(&self.env, &event);
-        let digest = delta::digest(&self.brain.know);
-        for &(h, snapshot) in &fetch {
-            out.push(Out {
-                to: Dest::Robot(h),
-                msg: Msg::Pull {
-                    index: event.index,
-                    from: self.brain.id,
-                    snapshot,
-                    digest: digest.clone(),
-                },
-            });
-        }
+        let index = event.index;
         self.own = Some(Own {
             event,
-            replies: fetch.into_iter().map(|(h, _)| (h, None)).collect(),
+            replies: from.into_iter().map(|h| (h, None)).collect(),
         });
-        if fetch_done(self.own.as_ref()) {
+        // Replies that came first: this event's are taken, earlier ones were strays.
+        let early = std::mem::take(&mut self.early);
+        for (e, f, delta) in early {
+            if e == index {
+                // One from a robot that was not called is a stray: dropped.
+                let _ = self.reply(kind, f, delta, out);
+            } else if e > index {
+                self.early.push((e, f, delta));
+            }
+        }
+        if self.own.as_ref().is_some_and(|o| o.replies.is_empty()) {
             self.decide(out);
         }
         Ok(())
@@ -283,10 +311,6 @@ impl Node {
     }
 }
 
-fn fetch_done(own: Option<&Own>) -> bool {
-    own.is_some_and(|o| o.replies.iter().all(|(_, d)| d.is_some()))
-}
-
 #[cfg(test)]
 mod tests {
     use mrta_common::decision::BuiltinPolicy;
@@ -311,99 +335,107 @@ mod tests {
         }
     }
 
-    fn own_event(index: u64, robot: u32, fetch: Vec<(u32, u64)>) -> Msg {
+    fn own_event(index: u64, robot: u32, from: Vec<u32>) -> Msg {
         Msg::Event {
             event: event(index, robot),
-            fetch,
+            from,
             keep: 0,
         }
     }
 
-    /// Robot 1 decides event 0 with nothing to fetch; robot 0, at event 1, pulls robot 1's
-    /// snapshot of event 0, waits for the reply, and then decides knowing robot 1's plan.
+    fn call(index: u64, robot: u32, snapshot: u64, events: Vec<(u64, u64)>) -> Msg {
+        Msg::Call {
+            index,
+            robot,
+            snapshot,
+            events,
+        }
+    }
+
+    /// Robot 1 decides event 0 with nobody to hear from; robot 0, at event 1, waits for the
+    /// reply of robot 1, which the world called for its snapshot of event 0, and then decides
+    /// knowing robot 1's plan. The reply may come before or after the event.
     #[test]
-    fn a_decider_pulls_each_snapshot_it_lacks_before_deciding() {
-        let (mut n0, mut n1) = (node(0), node(1));
-        let mut out = Vec::new();
-        n1.handle(own_event(0, 1, vec![]), &mut out)
-            .expect("event 0");
-        let [Out {
-            to: Dest::World,
-            msg: Msg::Choice { index: 0, .. },
-        }] = out.as_slice()
-        else {
-            panic!("robot 1 decides at once: {out:?}");
-        };
-        let plan = n1.brain().know.robots[1];
-        assert_eq!(plan.stamp.event, 0, "robot 1's new plan");
-        assert!(n1.history().snapshots().eq([0]));
-        out.clear();
-
-        n0.handle(own_event(1, 0, vec![(1, 0)]), &mut out)
-            .expect("event 1");
-        let [Out {
-            to: Dest::Robot(1),
-            msg: pull @ Msg::Pull { snapshot: 0, .. },
-        }] = out.as_slice()
-        else {
-            panic!("a pull to robot 1: {out:?}");
-        };
-        let pull = pull.clone();
-        out.clear();
-        let waiting = n0.waiting_for().expect("blocked");
-        assert!(waiting.contains("event 1 from robots 1"), "{waiting}");
-
-        n1.handle(pull, &mut out).expect("pull");
-        let [Out {
-            to: Dest::Robot(0),
-            msg:
-                reply @ Msg::Reply {
-                    index: 1,
-                    from: 1,
-                    delta,
-                },
-        }] = out.as_slice()
-        else {
-            panic!("a reply to robot 0: {out:?}");
-        };
-        assert_eq!(delta.robots, vec![(1, plan)], "only what robot 0 lacks");
-        assert!(delta.tasks.is_empty());
-        let reply = reply.clone();
-        out.clear();
-        n0.handle(reply.clone(), &mut out).expect("reply");
-        assert!(matches!(
-            out.as_slice(),
-            [Out {
+    fn a_decider_merges_the_reply_of_every_holder_called_before_deciding() {
+        for reply_first in [false, true] {
+            let (mut n0, mut n1) = (node(0), node(1));
+            let mut out = Vec::new();
+            n1.handle(own_event(0, 1, vec![]), &mut out)
+                .expect("event 0");
+            let [Out {
                 to: Dest::World,
-                msg: Msg::Choice {
-                    index: 1,
-                    robot: 0,
-                    ..
-                }
-            }]
-        ));
-        assert_eq!(n0.brain().know.robots[1], plan);
-        assert!(n0.waiting_for().is_none());
-        assert!(n0.handle(reply, &mut out).is_err(), "the event is over");
+                msg: Msg::Choice { index: 0, .. },
+            }] = out.as_slice()
+            else {
+                panic!("robot 1 decides at once: {out:?}");
+            };
+            let plan = n1.brain().know.robots[1];
+            assert_eq!(plan.stamp.event, 0, "robot 1's new plan");
+            assert!(n1.history().snapshots().eq([0]));
+            out.clear();
+
+            n1.handle(call(1, 0, 0, vec![(0, 0)]), &mut out)
+                .expect("call");
+            let [Out {
+                to: Dest::Robot(0),
+                msg:
+                    reply @ Msg::Reply {
+                        index: 1,
+                        from: 1,
+                        delta,
+                    },
+            }] = out.as_slice()
+            else {
+                panic!("a reply to robot 0: {out:?}");
+            };
+            assert_eq!(delta.robots, vec![(1, plan)], "the records of event 0");
+            assert!(delta.tasks.is_empty());
+            let reply = reply.clone();
+            out.clear();
+            if reply_first {
+                n0.handle(reply.clone(), &mut out).expect("early reply");
+                assert!(out.is_empty());
+                n0.handle(own_event(1, 0, vec![1]), &mut out)
+                    .expect("event 1");
+            } else {
+                n0.handle(own_event(1, 0, vec![1]), &mut out)
+                    .expect("event 1");
+                assert!(out.is_empty(), "waits for robot 1");
+                let waiting = n0.waiting_for().expect("blocked");
+                assert!(waiting.contains("event 1 from robots 1"), "{waiting}");
+                n0.handle(reply.clone(), &mut out).expect("reply");
+            }
+            assert!(matches!(
+                out.as_slice(),
+                [Out {
+                    to: Dest::World,
+                    msg: Msg::Choice {
+                        index: 1,
+                        robot: 0,
+                        ..
+                    }
+                }]
+            ));
+            assert_eq!(n0.brain().know.robots[1], plan);
+            assert!(n0.waiting_for().is_none());
+            assert!(n0.handle(reply, &mut out).is_err(), "the event is over");
+        }
     }
 
     #[test]
     fn messages_that_do_not_fit_are_refused_and_change_nothing() {
         let mut n = node(1);
         let mut out = Vec::new();
-        let pull = |from, snapshot, slots| Msg::Pull {
-            index: 5,
-            from,
-            snapshot,
-            digest: vec![-1; slots],
-        };
         assert!(
-            n.handle(pull(1, 0, 8), &mut out).is_err(),
-            "not from itself"
+            n.handle(call(5, 1, 0, vec![]), &mut out).is_err(),
+            "for itself"
         );
-        assert!(n.handle(pull(7, 0, 8), &mut out).is_err(), "no robot 7");
         assert!(
-            n.handle(pull(0, 0, 8), &mut out).is_err(),
+            n.handle(call(5, 7, 0, vec![]), &mut out).is_err(),
+            "no robot 7"
+        );
+        assert!(
+            n.handle(call(5, 0, 0, vec![]), &mut out).is_err(),
             "no snapshot yet"
         );
         assert!(
@@ -411,50 +443,43 @@ mod tests {
             "robot 0's"
         );
         assert!(
-            n.handle(own_event(3, 1, vec![(1, 0)]), &mut out).is_err(),
-            "fetch from itself"
+            n.handle(own_event(3, 1, vec![1]), &mut out).is_err(),
+            "from itself"
         );
         assert!(
-            n.handle(own_event(3, 1, vec![(2, 0), (0, 1)]), &mut out)
-                .is_err(),
+            n.handle(own_event(3, 1, vec![2, 0]), &mut out).is_err(),
             "holders not ascending"
         );
-        assert!(
-            n.handle(own_event(3, 1, vec![(0, 3)]), &mut out).is_err(),
-            "a snapshot not before the event"
-        );
-        let reply = Msg::Reply {
-            index: 3,
-            from: 0,
+        let reply = |index, from| Msg::Reply {
+            index,
+            from,
             delta: Delta::default(),
         };
-        assert!(n.handle(reply.clone(), &mut out).is_err(), "no pull open");
         assert!(out.is_empty());
 
-        n.handle(own_event(3, 1, vec![(0, 2)]), &mut out)
+        n.handle(own_event(3, 1, vec![0]), &mut out)
             .expect("event 3");
-        assert_eq!(out.len(), 1, "one pull");
-        out.clear();
+        assert!(out.is_empty(), "waits for robot 0");
         assert!(
             n.handle(own_event(4, 1, vec![]), &mut out).is_err(),
             "3 under way"
         );
-        let stranger = Msg::Reply {
-            index: 3,
-            from: 2,
-            delta: Delta::default(),
-        };
         assert!(
-            n.handle(stranger, &mut out).is_err(),
-            "robot 2 was not pulled"
+            n.handle(reply(3, 2), &mut out).is_err(),
+            "robot 2 was not called"
         );
-        n.handle(reply, &mut out).expect("the reply");
+        assert!(n.handle(reply(2, 0), &mut out).is_err(), "event 2 is over");
+        n.handle(reply(3, 0), &mut out).expect("the reply");
         assert_eq!(out.len(), 1, "the choice");
+        assert!(n.handle(reply(3, 0), &mut out).is_err(), "event 3 is over");
         assert!(n.history().snapshots().eq([3]));
-        // Its snapshot is served; a digest of the wrong length is not.
+        // Its snapshot is served; ranges that are not ascending are not.
         out.clear();
-        n.handle(pull(0, 3, 8), &mut out).expect("pull");
-        assert!(n.handle(pull(0, 3, 7), &mut out).is_err(), "digest length");
+        n.handle(call(5, 0, 3, vec![(0, 3)]), &mut out)
+            .expect("call");
+        assert!(n
+            .handle(call(5, 0, 3, vec![(2, 3), (0, 1)]), &mut out)
+            .is_err());
         assert!(
             n.handle(own_event(2, 1, vec![]), &mut out).is_err(),
             "backwards"
@@ -468,7 +493,17 @@ mod tests {
             n.handle(stray, &mut out).is_err(),
             "choices are the world's"
         );
-        assert_eq!(out.len(), 1, "only the reply to the pull");
+        assert_eq!(out.len(), 1, "only the reply to the call");
+        // Early replies are bounded.
+        for k in 0..2 {
+            n.handle(reply(9, [0, 2][k]), &mut out).expect("early");
+        }
+        assert!(n.handle(reply(9, 0), &mut out).is_err(), "a second one");
+        n.handle(reply(10, 0), &mut out).expect("early");
+        assert!(
+            n.handle(reply(11, 0), &mut out).is_err(),
+            "more than robots"
+        );
         assert!(n.stopped().is_none());
     }
 }

@@ -2,11 +2,14 @@
 //! (truth and clock), names who is in comm range at each event (the radio channel), and applies
 //! the choices the robots send. It passes no knowledge between robots.
 //!
-//! Besides the truth it keeps channel metadata, no knowledge: per robot, the last event it
-//! took part in (as decider or in range), and per event, who decided it. After event x every
-//! robot that took part in it knows K_x, the decider's knowledge right after its decision, and
-//! the decider holds it (docs/swarm.md, "deferred delivery"). So the world can tell a decider
-//! where the knowledge of the robots in its range is held, without ever seeing it.
+//! Besides the truth it keeps channel metadata, no knowledge: who met whom. Per robot, the
+//! last event it took part in (as decider or in range); per event, who decided it; and per
+//! snapshot, which events it knows of, as a vector clock (per robot, its latest decision known:
+//! a robot's knowledge grows, so knowing one of its decisions means knowing every earlier one).
+//! After event x every robot that took part in it knows K_x, the decider's knowledge right
+//! after its decision, and the decider holds it (docs/swarm.md, "deferred delivery"). So the
+//! world can tell a decider who holds what the robots in its range know, and tell each holder
+//! which events' records the decider lacks, without ever seeing a record.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -16,6 +19,9 @@ use mrta_common::result::Decision;
 use mrta_common::wire::Msg;
 use mrta_common::world::{Action, Event, World};
 use mrta_robot_node::node::{Dest, Out, Refused};
+
+/// Per robot, the latest of its decisions (event index) known; -1 for none.
+type Clock = Vec<i64>;
 
 /// The world-sim's state between messages.
 #[derive(Debug)]
@@ -31,11 +37,18 @@ pub struct Referee {
     /// Per event so far, its decider, and how many robots' last event it is.
     decider: Vec<u32>,
     refs: Vec<u32>,
+    /// Per event while some robot's last event, the events its snapshot knows of.
+    clock: Vec<Option<Clock>>,
+    /// Per robot, the events it decided, ascending.
+    decided: Vec<Vec<u64>>,
+    /// Per robot, the events that the knowledge it holds itself knows of (its latest
+    /// snapshot's).
+    holds: Vec<Clock>,
     /// Per robot, the events it decided that are still some robot's last event: the
     /// snapshots it may be asked for.
     live: Vec<BTreeSet<u64>>,
-    /// Pulls the deciders were told to make so far.
-    pulls: u64,
+    /// Calls made so far.
+    calls: u64,
 }
 
 impl Referee {
@@ -50,8 +63,11 @@ impl Referee {
             last: vec![None; m],
             decider: Vec::new(),
             refs: Vec::new(),
+            clock: Vec::new(),
+            decided: vec![Vec::new(); m],
+            holds: vec![vec![-1; m]; m],
             live: vec![BTreeSet::new(); m],
-            pulls: 0,
+            calls: 0,
         }
     }
 
@@ -75,19 +91,33 @@ impl Referee {
         Some((self.decider[x as usize], x))
     }
 
-    /// Takes the next event and appends its message to `out`: the decider's `Event`, which
-    /// names where the knowledge of every robot within comm range of it at the event's time
-    /// (true positions), its own included, is held, when the decider does not hold it. `None`
+    /// The events `known` knows of and `holder` does not, ascending.
+    fn unknown(&self, holder: &Clock, known: &Clock) -> Vec<u64> {
+        let mut events = Vec::new();
+        for ((decided, &had), &has) in self.decided.iter().zip(holder).zip(known) {
+            let from = decided.partition_point(|&e| e as i64 <= had);
+            let to = decided.partition_point(|&e| e as i64 <= has);
+            events.extend_from_slice(&decided[from..to.max(from)]);
+        }
+        events.sort_unstable();
+        events
+    }
+
+    /// Takes the next event and appends its messages to `out`: a `Call` to each robot that
+    /// holds knowledge that the decider lacks of the robots within comm range of it at the
+    /// event's time (true positions), its own included, then the decider's `Event`. `None`
     /// when the episode is over.
     ///
-    /// Robot k knows K_x for x = last(k), held by d(x). The decider r holds its own latest
-    /// snapshot, which covers every earlier one of its own, so holders other than r are named,
-    /// each once, with the latest x it holds of the ones needed (its snapshots grow too).
+    /// Robot k knows K_x for x = last(k), held by d(x). The decider r holds its latest
+    /// snapshot: it lacks the records of the events K_x knows of and that snapshot does not.
+    /// A holder is called once, for the latest of its snapshots needed (its own grow), and for
+    /// the events no holder called before it covers; one with nothing to add is not called.
     pub fn start_next(&mut self, out: &mut Vec<Out>) -> Option<Event> {
         debug_assert!(self.current.is_none(), "the last choice was applied");
         let ev = self.world.next_event(&self.env)?;
+        let e = ev.index;
         assert_eq!(
-            ev.index as usize,
+            e as usize,
             self.decider.len(),
             "events are numbered in order"
         );
@@ -102,36 +132,78 @@ impl Referee {
                         .in_comm_range(here, self.world.robots[k].leg.position(t))
             })
             .collect();
-        let mut fetch = BTreeMap::new();
+        let m = self.env.robots as usize;
+        let mut clock = vec![-1; m];
+        let mut latest = BTreeMap::new();
         for &k in &group {
             if let Some(x) = self.last[k] {
+                let known = self.clock[x as usize]
+                    .as_ref()
+                    .expect("a last event is live");
+                for (c, &k) in clock.iter_mut().zip(known) {
+                    *c = (*c).max(k);
+                }
                 let h = self.decider[x as usize];
                 if h != ev.robot {
-                    let latest = fetch.entry(h).or_insert(x);
-                    *latest = x.max(*latest);
+                    let l = latest.entry(h).or_insert(x);
+                    *l = x.max(*l);
                 }
             }
         }
-        self.pulls += fetch.len() as u64;
+        clock[r] = e as i64;
+        // The largest snapshots first: they cover the most.
+        let mut holders: Vec<(u64, u32)> = latest.into_iter().map(|(h, x)| (x, h)).collect();
+        holders.sort_unstable_by(|a, b| b.cmp(a));
+        let mut covered = BTreeSet::new();
+        let mut from = Vec::new();
+        for (x, h) in holders {
+            let known = self.clock[x as usize]
+                .as_ref()
+                .expect("a last event is live");
+            let events: Vec<u64> = self
+                .unknown(&self.holds[r], known)
+                .into_iter()
+                .filter(|&s| covered.insert(s))
+                .collect();
+            if events.is_empty() {
+                continue;
+            }
+            from.push(h);
+            out.push(Out {
+                to: Dest::Robot(h),
+                msg: Msg::Call {
+                    index: e,
+                    robot: ev.robot,
+                    snapshot: x,
+                    events: ranges(&events),
+                },
+            });
+        }
+        from.sort_unstable();
+        self.calls += from.len() as u64;
         // Everyone in the group now knows K_e, held by r.
         self.decider.push(ev.robot);
+        self.decided[r].push(e);
         self.refs.push(group.len() as u32);
-        self.live[r].insert(ev.index);
+        self.clock.push(Some(clock.clone()));
+        self.holds[r] = clock;
+        self.live[r].insert(e);
         for &k in &group {
-            if let Some(x) = self.last[k].replace(ev.index) {
+            if let Some(x) = self.last[k].replace(e) {
                 let refs = &mut self.refs[x as usize];
                 *refs -= 1;
                 if *refs == 0 {
                     self.live[self.decider[x as usize] as usize].remove(&x);
+                    self.clock[x as usize] = None;
                 }
             }
         }
-        let keep = self.live[r].first().copied().unwrap_or(ev.index);
+        let keep = self.live[r].first().copied().unwrap_or(e);
         out.push(Out {
             to: Dest::Robot(ev.robot),
             msg: Msg::Event {
                 event: ev,
-                fetch: fetch.into_iter().collect(),
+                from,
                 keep,
             },
         });
@@ -139,9 +211,9 @@ impl Referee {
         Some(ev)
     }
 
-    /// Pulls the deciders were told to make so far.
-    pub fn pulls(&self) -> u64 {
-        self.pulls
+    /// Calls made so far (one per holder and event).
+    pub fn calls(&self) -> u64 {
+        self.calls
     }
 
     fn refuse(&self, why: String) -> Refused {
@@ -189,6 +261,18 @@ impl Referee {
             decisions: self.decisions,
         }
     }
+}
+
+/// Ascending event indices as inclusive ranges of consecutive ones.
+fn ranges(events: &[u64]) -> Vec<(u64, u64)> {
+    let mut out: Vec<(u64, u64)> = Vec::new();
+    for &e in events {
+        match out.last_mut() {
+            Some((_, hi)) if *hi + 1 == e => *hi = e,
+            _ => out.push((e, e)),
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -295,14 +379,14 @@ mod tests {
             bus.links.iter().all(VecDeque::is_empty),
             "messages after the end"
         );
-        let pulls = referee.pulls();
+        let pulls = referee.calls();
         let decisions = referee.decisions.len() as u64;
         if scenario.comm_range.is_none() {
             // Everyone is in range at every event, so everyone's knowledge is the last
             // event's: at most one pull per decision, from the last decider.
             assert!(
                 pulls <= decisions,
-                "{pulls} pulls for {decisions} decisions"
+                "{pulls} calls for {decisions} decisions"
             );
         }
         // Every robot's knowledge, where it is held, is exactly what its local twin knows.
@@ -328,7 +412,7 @@ mod tests {
             assert_eq!(a.time.to_bits(), b.time.to_bits(), "decision {n} time bits");
         }
         eprintln!(
-            "{preset:?} {tasks}x{robots} seed {seed}: {} decisions, {:.1} messages and {:.0} bytes per decision, {pulls} pulls",
+            "{preset:?} {tasks}x{robots} seed {seed}: {} decisions, {:.1} messages and {:.0} bytes per decision, {pulls} calls",
             episode.decisions.len(),
             bus.messages as f64 / episode.decisions.len() as f64,
             bus.bytes as f64 / episode.decisions.len() as f64
@@ -363,10 +447,10 @@ mod tests {
         assert!(referee.choice(0, 0, Action::Depot).is_err());
         let mut out = Vec::new();
         let ev = referee.start_next(&mut out).expect("event 0");
-        // Everyone starts with the same knowledge: nothing to fetch.
+        // Everyone starts with the same knowledge: nobody to call.
         assert_eq!(out.len(), 1, "the event to robot 0 only");
         assert!(
-            matches!(&out[0].msg, Msg::Event { fetch, keep: 0, .. } if fetch.is_empty()),
+            matches!(&out[0].msg, Msg::Event { from, keep: 0, .. } if from.is_empty()),
             "{out:?}"
         );
         assert!(referee
