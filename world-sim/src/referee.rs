@@ -337,6 +337,8 @@ mod tests {
             messages: 0,
         };
         let mut rng = StableRng::new(seed, Stream::Robot(1000));
+        // Records sent in replies, and those the receiver did not hold already.
+        let (mut sent, mut lacked) = (0usize, 0usize);
         let mut out = Vec::new();
         let mut running = referee.start_next(&mut out).is_some();
         for o in out.drain(..) {
@@ -368,6 +370,22 @@ mod tests {
                     bus.push(m, o);
                 }
             } else {
+                if let Msg::Reply { index, delta, .. } = &msg {
+                    // A task record the decider's own arrival at this event superseded
+                    // counts as lacked: the holder could not know of it.
+                    let know = &nodes[to].brain().know;
+                    let own = *index as i64;
+                    sent += delta.len();
+                    lacked += (delta.robots.iter())
+                        .filter(|(k, r)| r.stamp.newer_than(&know.robots[*k as usize].stamp))
+                        .count();
+                    lacked += (delta.tasks.iter())
+                        .filter(|(i, t)| {
+                            let held = know.tasks[*i as usize - 1].stamp;
+                            held.event == own || t.stamp.newer_than(&held)
+                        })
+                        .count();
+                }
                 nodes[to].handle(msg, &mut out).expect("accepted");
                 for o in out.drain(..) {
                     bus.push(to, o);
@@ -379,15 +397,22 @@ mod tests {
             bus.links.iter().all(VecDeque::is_empty),
             "messages after the end"
         );
-        let pulls = referee.calls();
+        let calls = referee.calls();
         let decisions = referee.decisions.len() as u64;
         if scenario.comm_range.is_none() {
             // Everyone is in range at every event, so everyone's knowledge is the last
-            // event's: at most one pull per decision, from the last decider.
+            // event's: at most one call per decision, to the last decider.
             assert!(
-                pulls <= decisions,
-                "{pulls} calls for {decisions} decisions"
+                calls <= decisions,
+                "{calls} calls for {decisions} decisions"
             );
+        }
+        // Replies carry what the decider lacks: with unlimited range exactly that, else
+        // hardly more (a record it superseded from elsewhere).
+        if scenario.comm_range.is_none() {
+            assert_eq!(lacked, sent, "records sent that the decider held");
+        } else {
+            assert!(lacked * 10 >= sent * 9, "{lacked} of {sent} records lacked");
         }
         // Every robot's knowledge, where it is held, is exactly what its local twin knows.
         for twin in &twins {
@@ -412,7 +437,7 @@ mod tests {
             assert_eq!(a.time.to_bits(), b.time.to_bits(), "decision {n} time bits");
         }
         eprintln!(
-            "{preset:?} {tasks}x{robots} seed {seed}: {} decisions, {:.1} messages and {:.0} bytes per decision, {pulls} calls",
+            "{preset:?} {tasks}x{robots} seed {seed}: {} decisions, {:.1} messages and {:.0} bytes per decision, {calls} calls, {lacked} of {sent} records sent lacked",
             episode.decisions.len(),
             bus.messages as f64 / episode.decisions.len() as f64,
             bus.bytes as f64 / episode.decisions.len() as f64
