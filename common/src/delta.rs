@@ -13,7 +13,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::knowledge::{Knowledge, RobotRecord, TaskRecord};
+use crate::knowledge::{Knowledge, RobotRecord, Stamp, TaskRecord};
 
 /// Records one robot sends another: robot records by robot id, task records by task id (>= 1).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -23,12 +23,26 @@ pub struct Delta {
 }
 
 /// A delta that names a robot or task the receiver's scenario does not have.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DeltaError {
     #[error("delta names robot {id}, but the scenario has robots 0..{count}")]
     Robot { id: u32, count: usize },
     #[error("delta names task {id}, but the scenario has tasks 1..={count}")]
     Task { id: u32, count: usize },
+    #[error("delta holds a record stamped (t = {time}, event {event}), not of an event before event {before} (t = {at})")]
+    Late {
+        time: f64,
+        event: i64,
+        before: u64,
+        at: f64,
+    },
+    #[error("delta holds a record stamped (t = {time}, event {event}) that is out of order with the held (t = {held_time}, event {held_event})")]
+    Order {
+        time: f64,
+        event: i64,
+        held_time: f64,
+        held_event: i64,
+    },
 }
 
 impl Delta {
@@ -55,6 +69,44 @@ impl Delta {
             .find(|(id, _)| *id == 0 || *id as usize > count)
         {
             return Err(DeltaError::Task { id, count });
+        }
+        Ok(())
+    }
+
+    /// Checks every stamp for a receiver at its event `index` (time `t`): made at an earlier
+    /// event (0 <= event < index, time finite and <= t), and in the same (time, event) order
+    /// as the record held in its slot, as every real stamp is (events are numbered in time
+    /// order). A forged record could otherwise win its slot for good.
+    pub fn check_stamps(&self, know: &Knowledge, index: u64, t: f64) -> Result<(), DeltaError> {
+        let held = |slot: Option<&Stamp>| slot.copied().unwrap_or(Stamp::INITIAL);
+        let robots = self.robots.iter().map(|(k, r)| {
+            (
+                r.stamp,
+                held(know.robots.get(*k as usize).map(|h| &h.stamp)),
+            )
+        });
+        let tasks = self.tasks.iter().map(|(i, r)| {
+            let slot = (*i as usize).checked_sub(1).and_then(|i| know.tasks.get(i));
+            (r.stamp, held(slot.map(|h| &h.stamp)))
+        });
+        for (stamp, held) in robots.chain(tasks) {
+            let early = u64::try_from(stamp.event).is_ok_and(|e| e < index);
+            if !(early && stamp.time.is_finite() && stamp.time <= t) {
+                return Err(DeltaError::Late {
+                    time: stamp.time,
+                    event: stamp.event,
+                    before: index,
+                    at: t,
+                });
+            }
+            if stamp.event.cmp(&held.event) != stamp.order(&held) {
+                return Err(DeltaError::Order {
+                    time: stamp.time,
+                    event: stamp.event,
+                    held_time: held.time,
+                    held_event: held.event,
+                });
+            }
         }
         Ok(())
     }
@@ -375,6 +427,56 @@ mod tests {
             !in_ranges(&[(0, 3)], -1),
             "the initial knowledge is everyone's"
         );
+    }
+
+    #[test]
+    fn a_delta_with_a_stamp_no_real_record_has_is_refused() {
+        let env = Env::new(&Preset::Bigcam.generate(3, 2, 1));
+        let mut know = Knowledge::initial(&env);
+        let mut rec = know.tasks[0];
+        rec.stamp = Stamp::new(5.0, 3);
+        know.offer_task(1, rec);
+        let delta = |time, event| Delta {
+            robots: vec![],
+            tasks: vec![(
+                1,
+                TaskRecord {
+                    remaining: 0,
+                    observed_at: time,
+                    stamp: Stamp { time, event },
+                },
+            )],
+        };
+        assert_eq!(delta(6.0, 4).check_stamps(&know, 9, 10.0), Ok(()));
+        assert_eq!(
+            delta(1.0, 2).check_stamps(&know, 9, 10.0),
+            Ok(()),
+            "older, in order"
+        );
+        for (time, event) in [
+            (6.0, 9),
+            (6.0, i64::MAX),
+            (11.0, 4),
+            (f64::NAN, 4),
+            (6.0, -1),
+        ] {
+            assert!(
+                matches!(
+                    delta(time, event).check_stamps(&know, 9, 10.0),
+                    Err(DeltaError::Late { .. })
+                ),
+                "({time}, {event})"
+            );
+        }
+        // Later event, earlier time than the held (5.0, 3): out of order.
+        assert!(matches!(
+            delta(4.0, 4).check_stamps(&know, 9, 10.0),
+            Err(DeltaError::Order { .. })
+        ));
+        assert!(matches!(
+            delta(6.0, 2).check_stamps(&know, 9, 10.0),
+            Err(DeltaError::Order { .. })
+        ));
     }
 
     #[test]

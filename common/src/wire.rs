@@ -12,7 +12,7 @@ use crate::delta::Delta;
 use crate::world::{Action, Event};
 
 /// The version this build speaks; first in every message.
-pub const WIRE_VERSION: u16 = 4;
+pub const WIRE_VERSION: u16 = 5;
 
 /// Measurements a robot-node reports when the run ends. Wall-clock figures, kept out of the
 /// decision log.
@@ -232,14 +232,14 @@ mod tests {
     fn golden_bytes() {
         let hex = |m: &Msg| -> String { encode(m).iter().map(|b| format!("{b:02x}")).collect() };
         let s = samples();
-        // Version 4 (LE u16), variant 1 (Call), index 7, robot 3, snapshot 5, events
+        // Version 5 (LE u16), variant 1 (Call), index 7, robot 3, snapshot 5, events
         // [(0, 4), (300 = ac 02, 301 = ad 02)].
-        assert_eq!(hex(&s[0]), "040001070305020004ac02ad02");
+        assert_eq!(hex(&s[0]), "050001070305020004ac02ad02");
         // Variant 0 (Event): index 300 (varint ac 02), time 1.0, robot 2, Some(task 4,
         // delivered 2, remaining 0), wait_until None, from [0, 5], keep 250 (fa 01).
         assert_eq!(
             hex(&s[1]),
-            "040000ac02000000000000f03f020104020000020005fa01"
+            "050000ac02000000000000f03f020104020000020005fa01"
         );
         // Variant 2 (Reply): index 1, from 1, one robot record (robot 0: Some(Task(2)),
         // departure 0, arrival 2, dest (0.5, -1), range 4, payload 6, not retired, stamp
@@ -247,22 +247,22 @@ mod tests {
         assert_eq!(
             hex(&s[2]),
             concat!(
-                "0400020101010001010200000000000000000000000000000040000000000000e03f0000",
+                "0500020101010001010200000000000000000000000000000040000000000000e03f0000",
                 "00000000f0bf00000000000010400600000000000000000001010903000000000000d03f",
                 "000000000000d03f04",
             )
         );
         // Variant 3 (Choice): index 9, robot 1, Wait (variant 2) until 3.0; then Task 17.
-        assert_eq!(hex(&s[3]), "0400030901020000000000000840");
-        assert_eq!(hex(&s[4]), "0400030a010011");
+        assert_eq!(hex(&s[3]), "0500030901020000000000000840");
+        assert_eq!(hex(&s[4]), "0500030a010011");
         // Variant 4 (Stop): Some("x").
-        assert_eq!(hex(&s[5]), "040004010178");
+        assert_eq!(hex(&s[5]), "050004010178");
         // Variant 5 (Bye): robot 4, policy "expert" (length 6, then UTF-8), fallbacks 2, stats
         // (messages 1, bytes 2, decisions 3, one time 0.5, RSS 300).
         assert_eq!(
             hex(&s[6]),
             concat!(
-                "04000504",
+                "05000504",
                 "06657870657274",
                 "02",
                 "01020301000000000000e03fac02"
@@ -288,7 +288,7 @@ mod tests {
         assert_eq!(decode(&bytes), Err(WireError::Trailing(1)));
         assert_eq!(decode(&[1]), Err(WireError::Short(1)));
         assert_eq!(decode(&[]), Err(WireError::Short(0)));
-        assert!(matches!(decode(&[4, 0, 99]), Err(WireError::Body(_))));
+        assert!(matches!(decode(&[5, 0, 99]), Err(WireError::Body(_))));
     }
 
     /// Garbage never panics: random bytes, and every truncation and single-byte corruption of
@@ -317,7 +317,7 @@ mod tests {
             }
         }
         // A huge announced length must not allocate it.
-        let bytes = [4, 0, 2, 1, 1, 0xff, 0xff, 0xff, 0xff, 0x0f];
+        let bytes = [5, 0, 2, 1, 1, 0xff, 0xff, 0xff, 0xff, 0x0f];
         assert!(decode(&bytes).is_err());
     }
 }

@@ -20,7 +20,7 @@
 use std::time::Instant;
 
 use mrta_common::delta::{Delta, History};
-use mrta_common::env::Env;
+use mrta_common::env::{Env, Target};
 use mrta_common::robot::RobotBrain;
 use mrta_common::wire::{Msg, NodeStats};
 use mrta_common::world::Event;
@@ -198,6 +198,13 @@ impl Node {
         let Ok(at) = own.replies.binary_search_by_key(&from, |(h, _)| *h) else {
             return Err(self.refuse(kind, format!("robot {from} was not called")));
         };
+        let (index, t) = (own.event.index, own.event.time);
+        if let Err(e) = delta.check_stamps(&self.brain.know, index, t) {
+            return Err(self.refuse(kind, e.to_string()));
+        }
+        let Some(own) = self.own.as_mut() else {
+            unreachable!("checked above");
+        };
         if own.replies[at].1.is_some() {
             return Err(self.refuse(kind, format!("a second reply from robot {from}")));
         }
@@ -240,6 +247,15 @@ impl Node {
         }
         if keep > event.index {
             return Err(self.refuse(kind, format!("keep {keep} is after this event")));
+        }
+        if let Some(a) = event.task_arrival {
+            let going = self.brain.state.target;
+            if going != Some(Target::Task(a.task)) {
+                return Err(self.refuse(
+                    kind,
+                    format!("an arrival at task {} while going to {going:?}", a.task),
+                ));
+            }
         }
         self.last_index = Some(event.index);
         self.history.forget_before(keep);
@@ -455,6 +471,21 @@ mod tests {
             from,
             delta: Delta::default(),
         };
+        let mut arrival = event(3, 1);
+        arrival.task_arrival = Some(mrta_common::world::TaskArrival {
+            task: 2,
+            delivered: 1,
+            remaining: 0,
+        });
+        let arrival = Msg::Event {
+            event: arrival,
+            from: vec![],
+            keep: 0,
+        };
+        assert!(
+            n.handle(arrival, &mut out).is_err(),
+            "it is not going to task 2"
+        );
         assert!(out.is_empty());
 
         n.handle(own_event(3, 1, vec![0]), &mut out)
@@ -469,6 +500,21 @@ mod tests {
             "robot 2 was not called"
         );
         assert!(n.handle(reply(2, 0), &mut out).is_err(), "event 2 is over");
+        let mut forged = n.brain().know.tasks[0];
+        forged.stamp = mrta_common::knowledge::Stamp::new(0.0, 3);
+        let forged = Msg::Reply {
+            index: 3,
+            from: 0,
+            delta: Delta {
+                robots: vec![],
+                tasks: vec![(1, forged)],
+            },
+        };
+        assert!(
+            n.handle(forged, &mut out).is_err(),
+            "a record of event 3 itself"
+        );
+        assert!(out.is_empty() && n.waiting_for().is_some());
         n.handle(reply(3, 0), &mut out).expect("the reply");
         assert_eq!(out.len(), 1, "the choice");
         assert!(n.handle(reply(3, 0), &mut out).is_err(), "event 3 is over");
