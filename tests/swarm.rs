@@ -273,6 +273,17 @@ fn a_launcher_killed_by_sigkill_takes_every_child_with_it() {
     };
     launcher.kill().expect("SIGKILL the launcher");
     launcher.wait().expect("reap the launcher");
+    // A launcher killed so cannot remove its run directory (its run id starts with its pid):
+    // the test does.
+    let prefix = format!("mrta-swarm-r{}-", launcher.id());
+    for entry in std::fs::read_dir(std::env::temp_dir())
+        .expect("temp dir")
+        .flatten()
+    {
+        if entry.file_name().to_string_lossy().starts_with(&prefix) {
+            let _ = std::fs::remove_dir_all(entry.path());
+        }
+    }
     let deadline = std::time::Instant::now() + Duration::from_secs(20);
     loop {
         let alive: Vec<u32> = kids
