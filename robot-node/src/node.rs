@@ -192,22 +192,24 @@ impl Node {
         delta: Delta,
         out: &mut Vec<Out>,
     ) -> Result<(), Refused> {
+        // Why it does not fit, if it does not; otherwise its place among the holders.
+        let fit = match &self.own {
+            None => Err("no event is under way".to_string()),
+            Some(own) => match own.replies.binary_search_by_key(&from, |(h, _)| *h) {
+                Err(_) => Err(format!("robot {from} was not called")),
+                Ok(at) if own.replies[at].1.is_some() => {
+                    Err(format!("a second reply from robot {from}"))
+                }
+                Ok(at) => delta
+                    .check_stamps(&self.brain.know, own.event.index, own.event.time)
+                    .map(|()| at)
+                    .map_err(|e| e.to_string()),
+            },
+        };
+        let at = fit.map_err(|why| self.refuse(kind, why))?;
         let Some(own) = self.own.as_mut() else {
-            return Err(self.refuse(kind, "no event is under way"));
+            return Ok(());
         };
-        let Ok(at) = own.replies.binary_search_by_key(&from, |(h, _)| *h) else {
-            return Err(self.refuse(kind, format!("robot {from} was not called")));
-        };
-        let (index, t) = (own.event.index, own.event.time);
-        if let Err(e) = delta.check_stamps(&self.brain.know, index, t) {
-            return Err(self.refuse(kind, e.to_string()));
-        }
-        let Some(own) = self.own.as_mut() else {
-            unreachable!("checked above");
-        };
-        if own.replies[at].1.is_some() {
-            return Err(self.refuse(kind, format!("a second reply from robot {from}")));
-        }
         own.replies[at].1 = Some(delta);
         if own.replies.iter().all(|(_, d)| d.is_some()) {
             self.decide(out);
