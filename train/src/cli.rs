@@ -107,6 +107,10 @@ pub struct TrainArgs {
     /// PPO, incentive: probability per decision of drawing the LogNormal weights.
     #[arg(long, default_value_t = 0.2)]
     pub epsilon: f64,
+    /// PPO, incentive: draw only the deciding robot's row of weights (the peers' rows take the
+    /// mean), instead of every fed edge.
+    #[arg(long)]
+    pub own_row: bool,
     /// PPO: passes over each iteration's decisions (minibatches of --batch).
     #[arg(long, default_value_t = 4)]
     pub epochs: usize,
@@ -419,6 +423,7 @@ fn run_ppo(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             let ppo = PpoConfig {
                 episodes: args.episodes,
                 epsilon: args.epsilon,
+                own_row: args.own_row,
                 entropy: args.entropy,
                 epochs: args.epochs,
                 minibatch: args.batch,
@@ -494,7 +499,11 @@ fn run_ppo(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             p.entropy,
             p.lr,
             if kind == "incentive" {
-                format!(", epsilon {}", p.epsilon)
+                format!(
+                    ", epsilon {}{}",
+                    p.epsilon,
+                    if p.own_row { ", own row drawn" } else { "" }
+                )
             } else {
                 String::new()
             }

@@ -11,8 +11,9 @@
 //!   the feasible tasks fed, as `onnx_policy` does). Incentive policies explore with probability
 //!   epsilon per decision: a LogNormal draw per fed feasible edge (mean `weight_mean`, std
 //!   `weight_std`, the parameterisation of `onnx_policy::lognormal`), else the mean; then the
-//!   core's matching decides. Only explored decisions enter the policy loss; their log-prob is
-//!   the sum of the LogNormal log-densities over the fed feasible edges.
+//!   core's matching decides (with `own_row`, only the deciding robot's row is drawn, the
+//!   others take the mean). Only explored decisions enter the policy loss; their log-prob is
+//!   the sum of the LogNormal log-densities over the drawn edges.
 //! - Critic: an MLP (19 -> 64 -> 64 -> 1, tanh) over a fixed-size summary of the decision's
 //!   inputs (see [`summary`]); its own parameters and Adam. Its values are computed after the
 //!   rollouts (it does not change during them), in batches.
@@ -46,6 +47,9 @@ pub struct PpoConfig {
     pub episodes: usize,
     /// Incentive: probability per decision of the LogNormal draw (else the mean).
     pub epsilon: f64,
+    /// Incentive: draw only the deciding robot's row (its peers' rows take the mean), so that
+    /// the log-prob sums over tens of edges instead of hundreds.
+    pub own_row: bool,
     /// Clip of the probability ratio.
     pub clip: f64,
     pub gamma: f64,
@@ -66,6 +70,7 @@ impl Default for PpoConfig {
         PpoConfig {
             episodes: 8,
             epsilon: 0.2,
+            own_row: false,
             clip: 0.2,
             gamma: 1.0,
             lambda: 0.95,
@@ -121,7 +126,7 @@ pub struct PpoCheckpoint {
     pub curve: Vec<PpoPoint>,
 }
 
-pub const PPO_CHECKPOINT_FORMAT: &str = "mrta-train-ppo-checkpoint-1";
+pub const PPO_CHECKPOINT_FORMAT: &str = "mrta-train-ppo-checkpoint-2";
 
 impl PpoCheckpoint {
     pub fn load(path: &Path) -> anyhow::Result<PpoCheckpoint> {

@@ -92,6 +92,7 @@ pub(crate) struct Actor {
     rng: StableRng,
     robot: u32,
     epsilon: f64,
+    own_row: bool,
     weights: Vec<f64>,
     row_map: Vec<usize>,
     col_map: Vec<usize>,
@@ -190,6 +191,8 @@ impl Actor {
         let mut mask = vec![0.0f32; r * t];
         for (a, &ri) in self.features.robot_rows.iter().enumerate() {
             let row = &ws.rows[ri];
+            // Row 0 of the workspace is the deciding robot's when it has one.
+            let draw = explore && (!self.own_row || (ri == 0 && ws.own_row));
             for (b, &c) in self.features.task_cols.iter().enumerate() {
                 if expert_edge(view.env, row, ws.open[c]).is_none() {
                     continue;
@@ -197,7 +200,7 @@ impl Actor {
                 let k = a * t + b;
                 let m = f64::from(mean[k]);
                 anyhow::ensure!(m.is_finite() && m > 0.0, "weight_mean {m}");
-                let w = if explore {
+                let w = if draw {
                     let s = f64::from(std[k]);
                     anyhow::ensure!(s.is_finite() && s >= 0.0, "weight_std {s}");
                     lognormal(&mut self.rng, m, s)
@@ -207,7 +210,9 @@ impl Actor {
                 anyhow::ensure!(w.is_finite() && w > 0.0, "weight {w}");
                 self.weights[k] = w;
                 edges[k] = w as f32;
-                mask[k] = 1.0;
+                // The edges whose weight the policy drew (all fed ones when not exploring:
+                // then the step stays out of the policy loss).
+                mask[k] = if draw || !explore { 1.0 } else { 0.0 };
             }
         }
         let old_logp = if explore {
@@ -305,6 +310,7 @@ pub fn rollouts(
                     rng: StableRng::new(draw_seed, Stream::Robot(k)),
                     robot: k,
                     epsilon: ppo.epsilon,
+                    own_row: ppo.own_row,
                     weights: Vec::new(),
                     row_map: Vec::new(),
                     col_map: Vec::new(),

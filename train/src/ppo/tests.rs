@@ -168,6 +168,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
         iterations: 1,
         episodes: 1,
         epsilon: 0.2,
+        own_row: false,
         epochs: 1,
         entropy: 0.01,
     };
@@ -199,8 +200,9 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
 
 #[test]
 fn the_loss_log_prob_at_the_rollout_weights_is_the_rollouts() {
-    for arch in ["bigcam", "capam"] {
-        let mut p = Ppo::from_imitation(init(arch), ppo(), "test".into()).expect("ppo");
+    for (arch, own_row) in [("bigcam", false), ("bigcam", true), ("capam", false)] {
+        let config = PpoConfig { own_row, ..ppo() };
+        let mut p = Ppo::from_imitation(init(arch), config, "test".into()).expect("ppo");
         let ro = rollouts(&p.net, &p.config, &p.ppo, 0).expect("rollouts");
         let steps: Vec<&Step> = ro
             .iter()
@@ -208,6 +210,16 @@ fn the_loss_log_prob_at_the_rollout_weights_is_the_rollouts() {
             .filter(|s| s.explored)
             .collect();
         assert!(!steps.is_empty());
+        if own_row {
+            // Only the deciding robot's row (slot 0) is drawn, in some steps at least.
+            let t = 20;
+            assert!(steps
+                .iter()
+                .all(|s| s.sample.edge_mask[t..].iter().all(|&m| m == 0.0)));
+            assert!(steps
+                .iter()
+                .any(|s| s.sample.edge_mask[..t].iter().any(|&m| m == 1.0)));
+        }
         let samples: Vec<&Sample> = steps.iter().map(|s| &s.sample).collect();
         let b = batch(&samples, 20, 3).expect("batch");
         let out = p.net.forward(&b.inputs).expect("forward");
