@@ -216,9 +216,7 @@ fn the_loss_log_prob_at_the_rollout_weights_is_the_rollouts() {
             assert!(steps
                 .iter()
                 .all(|s| s.sample.edge_mask[t..].iter().all(|&m| m == 0.0)));
-            assert!(steps
-                .iter()
-                .any(|s| s.sample.edge_mask[..t].iter().any(|&m| m == 1.0)));
+            assert!(steps.iter().any(|s| s.sample.edge_mask[..t].contains(&1.0)));
         }
         let samples: Vec<&Sample> = steps.iter().map(|s| &s.sample).collect();
         let b = batch(&samples, 20, 3).expect("batch");
