@@ -637,3 +637,191 @@ fn scenarios_at_the_bounds_run_to_the_end() {
         }
     }
 }
+
+/// `mrta generate --online SHARE --fleet MIX` (SPEC 7.1, 7.2): seeded like the rest, the
+/// preset's draw unchanged beneath, and a bad value refused naming the bad part.
+#[test]
+fn generate_draws_mixed_fleets_and_online_tasks() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let args = [
+        "generate",
+        "--preset",
+        "capamtd",
+        "--tasks",
+        "20",
+        "--seed",
+        "3",
+        "--online",
+        "0.5",
+        "--fleet",
+        "2:speed=0.02,capacity=3; 3",
+    ];
+    let a = mrta(&args);
+    ok(&a);
+    let b = mrta(&args);
+    assert_eq!(a.stdout, b.stdout, "one seed, one file");
+    let text = String::from_utf8_lossy(&a.stdout);
+    let sc = mrta_common::Scenario::from_json(&text).expect("valid");
+    assert_eq!(sc.robots.count, 5, "the mix defines the count");
+    assert_eq!(sc.robots.overrides.len(), 2);
+    assert_eq!(sc.robots.values()[1].capacity, 3);
+    assert_eq!(sc.robots.values()[2].capacity, 5, "the preset's");
+    assert_eq!(sc.tasks.iter().filter(|t| t.release > 0.0).count(), 10);
+    let plain = mrta(&[
+        "generate", "--preset", "capamtd", "--tasks", "20", "--robots", "5", "--seed", "3",
+    ]);
+    ok(&plain);
+    let p =
+        mrta_common::Scenario::from_json(&String::from_utf8_lossy(&plain.stdout)).expect("valid");
+    for (x, y) in sc.tasks.iter().zip(&p.tasks) {
+        assert_eq!(
+            (x.x, x.y, x.demand, x.deadline),
+            (y.x, y.y, y.demand, y.deadline)
+        );
+    }
+    // Runs on the local engine.
+    let file = path(dir.path(), "s.json");
+    std::fs::write(&file, text.as_bytes()).expect("write");
+    ok(&mrta(&[
+        "run",
+        "--scenario",
+        s(&file),
+        "--engine",
+        "local",
+        "--quiet",
+    ]));
+
+    let out = path(dir.path(), "never.json");
+    refused(
+        &["generate", "--fleet", "2:speed=0.02;x", "--out", s(&out)],
+        2,
+        &["--fleet", "group 2"],
+        &out,
+    );
+    refused(
+        &["generate", "--fleet", "2:capacity=0", "--out", s(&out)],
+        2,
+        &["group 1", "capacity: must be >= 1"],
+        &out,
+    );
+    refused(
+        &[
+            "generate",
+            "--robots",
+            "4",
+            "--fleet",
+            "2;3",
+            "--out",
+            s(&out),
+        ],
+        1,
+        &["--fleet \"2;3\" has 5 robots, --robots says 4"],
+        &out,
+    );
+    refused(
+        &["generate", "--online", "1.5", "--out", s(&out)],
+        2,
+        &["--online", "from 0 to 1"],
+        &out,
+    );
+
+    // The robots' copy: the online tasks withheld, and refused by everything but a robot-node.
+    let copy = path(dir.path(), "robots.json");
+    ok(&mrta(&[
+        "robots-copy",
+        "--scenario",
+        s(&file),
+        "--out",
+        s(&copy),
+    ]));
+    let c = mrta_common::files::read_robots_scenario(&copy).expect("valid");
+    assert_eq!(c.tasks.len(), 10);
+    assert!(c.tasks.iter().all(|t| t.release == 0.0));
+    assert_eq!(c.withheld.as_ref().map(|w| w.ids.len()), Some(10));
+    assert_eq!(c.alpha(), sc.alpha());
+    let result = path(dir.path(), "never-result.json");
+    let key = path(dir.path(), "key");
+    ok(&mrta(&["key", "--out", s(&key)]));
+    let world = [
+        "--run-id",
+        "copy",
+        "--key-file",
+        s(&key),
+        "--zenoh-config",
+        "/nonexistent",
+    ];
+    for (command, more) in [("run", &[][..]), ("world-sim", &world[..])] {
+        let args: Vec<&str> = [command, "--scenario", s(&copy), "--out", s(&result)]
+            .into_iter()
+            .chain(more.iter().copied())
+            .collect();
+        refused(&args, 1, &["is a robots' copy", "robots.json"], &result);
+    }
+}
+
+/// SPEC 7.3 on the command line: a scenario with failures (one by time, one never reached)
+/// runs on the local engine, which lists them in the result file, and on the swarm engine,
+/// whose result file is the same but for the engine's name.
+#[test]
+fn failures_run_on_both_engines_and_are_listed_in_the_result() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let plain = mrta(&["generate", "--tasks", "20", "--robots", "4", "--seed", "2"]);
+    ok(&plain);
+    let mut sc =
+        mrta_common::Scenario::from_json(&String::from_utf8_lossy(&plain.stdout)).expect("valid");
+    sc.failures = vec![
+        mrta_common::scenario::FailureSpec {
+            robot: 1,
+            time: Some(100.0),
+            event: None,
+        },
+        mrta_common::scenario::FailureSpec {
+            robot: 3,
+            time: None,
+            event: Some(1_000_000),
+        },
+    ];
+    let file = path(dir.path(), "s.json");
+    std::fs::write(&file, sc.to_json()).expect("write");
+    let out = path(dir.path(), "r.json");
+    ok(&mrta(&[
+        "run",
+        "--scenario",
+        s(&file),
+        "--engine",
+        "local",
+        "--out",
+        s(&out),
+        "--quiet",
+    ]));
+    let r: mrta_common::result::RunResult =
+        serde_json::from_str(&std::fs::read_to_string(&out).expect("read")).expect("result");
+    assert_eq!(r.failures.len(), 2);
+    let (first, never) = (&r.failures[0], &r.failures[1]);
+    assert_eq!((first.robot, first.time), (1, Some(100.0)));
+    assert!(r.decisions[first.event as usize..]
+        .iter()
+        .all(|d| d.robot != 1 && d.time >= 100.0));
+    assert!(r.decisions[..first.event as usize]
+        .iter()
+        .all(|d| d.time < 100.0));
+    assert_eq!((never.robot, never.time, never.event), (3, None, r.events));
+
+    let swarm_out = path(dir.path(), "swarm.json");
+    ok(&mrta(&[
+        "run",
+        "--scenario",
+        s(&file),
+        "--engine",
+        "swarm",
+        "--out",
+        s(&swarm_out),
+        "--quiet",
+    ]));
+    let local = std::fs::read_to_string(&out).expect("local result");
+    let swarm = std::fs::read_to_string(&swarm_out).expect("swarm result");
+    assert_eq!(
+        swarm.replace("\"engine\": \"swarm\"", "\"engine\": \"local\""),
+        local
+    );
+}

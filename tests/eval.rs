@@ -4,22 +4,10 @@
 mod support;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Output};
 
 use mrta_launch::eval::{stats, COLUMNS};
-use support::{wait_bounded, MRTA, RUN_LIMIT};
-
-/// `mrta ARGS..`, waited for at most `RUN_LIMIT` (killed after that, failing the test).
-fn mrta(args: &[&str]) -> Output {
-    let child = Command::new(MRTA)
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("mrta starts");
-    wait_bounded(child, RUN_LIMIT, &format!("mrta {}", args.join(" ")))
-}
+use support::{mrta_bounded, MRTA};
 
 fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")
@@ -67,7 +55,7 @@ fn small_eval(out: &Path, methods: &str, extra: &[&str]) -> Output {
     let mut args: Vec<&str> = SMALL.to_vec();
     args.extend(["--engine", "local", "--methods", methods, "--out", s(out)]);
     args.extend(extra);
-    mrta(&args)
+    mrta_bounded(&args)
 }
 
 #[test]
@@ -112,7 +100,7 @@ fn small_cells_give_every_row_paired_seeds_and_a_summary_equal_to_the_csv() {
     }
     // A row is the episode `mrta run` gives for the same preset, size and seed.
     let r = dir.path().join("r.json");
-    ok(&mrta(&[
+    ok(&mrta_bounded(&[
         "run",
         "--preset",
         "bigcam",
@@ -213,7 +201,7 @@ fn resume_runs_only_the_missing_rows_and_ends_as_an_uninterrupted_run() {
     let refused = small_eval(&cut, "expert,feas-rnd", &[]);
     assert!(!refused.status.success());
     assert!(text(&refused).contains("--resume"), "{}", text(&refused));
-    let out = mrta(&[
+    let out = mrta_bounded(&[
         "eval",
         "--cells",
         "10x2,12x3",
@@ -247,7 +235,7 @@ fn resume_runs_only_the_missing_rows_and_ends_as_an_uninterrupted_run() {
         }
     }
     // More samples later: the first three are kept, sample 3 is new.
-    let more = mrta(&[
+    let more = mrta_bounded(&[
         "eval",
         "--cells",
         "10x2,12x3",
@@ -268,7 +256,7 @@ fn resume_runs_only_the_missing_rows_and_ends_as_an_uninterrupted_run() {
         text(&more)
     );
     // Another method list cannot resume this file.
-    let other = mrta(&[
+    let other = mrta_bounded(&[
         "eval",
         "--cells",
         "10x2,12x3",
@@ -356,7 +344,7 @@ fn bad_input_is_refused_before_any_episode_naming_it_and_writes_nothing() {
         let out_dir = dir.path().join(format!("out{i}"));
         let mut all: Vec<&str> = vec!["eval", "--out", s(&out_dir)];
         all.extend(args.iter().map(String::as_str));
-        let out = mrta(&all);
+        let out = mrta_bounded(&all);
         assert!(!out.status.success(), "{args:?} was accepted");
         assert!(
             text(&out).contains(needle.as_str()),
@@ -518,7 +506,7 @@ fn the_swarm_engine_gives_the_local_engines_rows() {
     let dir = tempfile::tempdir().expect("temp dir");
     let (local, swarm) = (dir.path().join("local"), dir.path().join("swarm"));
     for (engine, out) in [("local", &local), ("swarm", &swarm)] {
-        ok(&mrta(&[
+        ok(&mrta_bounded(&[
             "eval",
             "--cells",
             "10x2",
@@ -541,9 +529,9 @@ fn the_swarm_engine_gives_the_local_engines_rows() {
         a.iter().map(det).collect::<Vec<_>>(),
         b.iter().map(det).collect::<Vec<_>>()
     );
-    // A swarm that fails (robot 0 killed after the first event) is an error row.
+    // A swarm that fails (its world-sim killed after the first event) is an error row.
     let failing = dir.path().join("failing");
-    let out = mrta(&[
+    let out = mrta_bounded(&[
         "eval",
         "--cells",
         "10x2",
@@ -563,7 +551,7 @@ fn the_swarm_engine_gives_the_local_engines_rows() {
     let (_, rows) = read_csv(&failing.join("results.csv"));
     assert_eq!(rows.len(), 2);
     assert_eq!(rows[0][10], "");
-    assert!(rows[1][10].contains("robot 0"), "{:?}", rows[1]);
+    assert!(rows[1][10].contains("world-sim"), "{:?}", rows[1]);
 }
 
 #[test]
@@ -577,7 +565,7 @@ fn scenario_files_are_grouped_by_cell_and_named_by_file() {
         ("c", "8", "3", "3"),
     ] {
         let path: PathBuf = scen.join(format!("{name}.json"));
-        ok(&mrta(&[
+        ok(&mrta_bounded(&[
             "generate",
             "--tasks",
             tasks,
@@ -591,7 +579,7 @@ fn scenario_files_are_grouped_by_cell_and_named_by_file() {
     }
     std::fs::write(scen.join("notes.txt"), "not a scenario").expect("write");
     let out = dir.path().join("e");
-    ok(&mrta(&[
+    ok(&mrta_bounded(&[
         "eval",
         "--scenarios",
         s(&scen),
@@ -659,7 +647,7 @@ fn a_killed_run_leaves_whole_rows_and_resume_completes_it() {
     }
     let kept = lines.len() - 1;
     assert!(kept < 80, "the run ended before it was killed");
-    let done = mrta(&[&args[..], &["--resume"]].concat());
+    let done = mrta_bounded(&[&args[..], &["--resume"]].concat());
     ok(&done);
     assert!(
         String::from_utf8_lossy(&done.stdout)
@@ -669,4 +657,72 @@ fn a_killed_run_leaves_whole_rows_and_resume_completes_it() {
     );
     let (_, rows) = read_csv(&csv);
     assert_eq!(rows.len(), 80);
+}
+
+/// `mrta eval --online SHARE --fleet MIX` (SPEC 7.1, 7.2): every drawn scenario gets the
+/// variant, a row is the episode `mrta run` gives with the same options, the summary names
+/// the variant, and a mix that does not fit a cell is refused before any episode.
+#[test]
+fn online_and_mixed_variants_are_drawn_like_mrta_run_draws_them() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("e");
+    let fleet = "1:speed=0.02,capacity=2;2";
+    let variant = ["--online", "0.5", "--fleet", fleet];
+    let args = [
+        "eval",
+        "--cells",
+        "12x3",
+        "--samples",
+        "2",
+        "-q",
+        "--engine",
+        "local",
+        "--methods",
+        "expert",
+        "--out",
+        s(&out),
+    ];
+    ok(&mrta_bounded(&[&args[..], &variant[..]].concat()));
+    let sum = json(&out.join("summary.json"));
+    let source = sum["source"].as_str().expect("source");
+    assert_eq!(source, format!("cells 12x3, online 0.5, fleet {fleet}"));
+    let (_, rows) = read_csv(&out.join("results.csv"));
+    assert_eq!(rows.len(), 2);
+    for row in &rows {
+        let r = dir.path().join(format!("r-{}.json", row[1]));
+        let run = [
+            "run",
+            "--preset",
+            "bigcam",
+            "--tasks",
+            "12",
+            "--seed",
+            row[1].as_str(),
+            "--engine",
+            "local",
+            "--out",
+            s(&r),
+            "-q",
+        ];
+        ok(&mrta_bounded(&[&run[..], &variant[..]].concat()));
+        let run = json(&r);
+        assert_eq!(row[4], run["tasks_done"].to_string(), "{row:?}");
+        assert_eq!(row[6], run["events"].to_string(), "{row:?}");
+    }
+    let bad = mrta_bounded(&[
+        "eval",
+        "--cells",
+        "12x4",
+        "--samples",
+        "1",
+        "-q",
+        "--fleet",
+        fleet,
+        "--out",
+        s(&dir.path().join("never")),
+    ]);
+    assert!(!bad.status.success());
+    let t = text(&bad);
+    assert!(t.contains("cell 12x4") && t.contains("has 3 robots"), "{t}");
+    assert!(!dir.path().join("never").exists());
 }

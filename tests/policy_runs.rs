@@ -140,7 +140,7 @@ fn fixed_size_policy_crops_and_pads() {
     // Pad: the same policy in a 3 x 20 world.
     let small = small_env(Preset::Bigcam, 20, 3, 7);
     let know = Knowledge::initial(&small);
-    let own = RobotState::start(&small);
+    let own = RobotState::start(&small, 1);
     let view = View {
         env: &small,
         me: 1,
@@ -307,7 +307,7 @@ fn nan_output_falls_back_to_expert_and_is_counted() {
         PolicySpec::parse(path.to_str().expect("utf-8"), Sampling::default()).expect("loads");
     let mut p = spec.instantiate(0, 0);
     let know = Knowledge::initial(&env);
-    let own = RobotState::start(&env);
+    let own = RobotState::start(&env, 0);
     let view = View {
         env: &env,
         me: 0,

@@ -1,6 +1,6 @@
 //! Each rule of docs/spec.md on small hand-made scenarios, through the public API of the core.
 
-use mrta_common::decision::{Expert, Policy, View, Workspace};
+use mrta_common::decision::{Expert, Scripted};
 use mrta_common::env::{Env, Target};
 use mrta_common::local::{LocalEngine, Quiet};
 use mrta_common::robot::RobotBrain;
@@ -19,6 +19,7 @@ fn scenario(tasks: &[(f64, f64, u32, f64)], robots: u32, capacity: u32) -> Scena
                 y,
                 demand,
                 deadline,
+                release: 0.0,
             })
             .collect(),
         robots: RobotsSpec {
@@ -26,34 +27,21 @@ fn scenario(tasks: &[(f64, f64, u32, f64)], robots: u32, capacity: u32) -> Scena
             speed: 0.01,
             max_range: 4.0,
             capacity,
+            overrides: Vec::new(),
         },
         comm_range: None,
+        failures: Vec::new(),
+        withheld: None,
     };
     s.validate().expect("hand-made scenario is valid");
     s
-}
-
-/// A policy that proposes from a script, one entry per decision (then nothing).
-struct Script(Vec<Option<u32>>);
-
-impl Policy for Script {
-    fn name(&self) -> &str {
-        "script"
-    }
-    fn choose(&mut self, _view: &View<'_>, _ws: &mut Workspace) -> Option<u32> {
-        if self.0.is_empty() {
-            None
-        } else {
-            self.0.remove(0)
-        }
-    }
 }
 
 fn scripted(env: &Env, scripts: Vec<Vec<Option<u32>>>) -> Vec<RobotBrain> {
     scripts
         .into_iter()
         .enumerate()
-        .map(|(k, s)| RobotBrain::new(env, k as u32, Box::new(Script(s))))
+        .map(|(k, s)| RobotBrain::new(env, k as u32, Box::new(Scripted::new(s))))
         .collect()
 }
 

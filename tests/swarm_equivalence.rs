@@ -93,3 +93,94 @@ fn two_swarms_at_once_both_finish_each_equal_to_its_local_run() {
         check_against_local(dir.path(), p, t, r, s);
     }
 }
+
+/// SPEC 7.1, 7.2 on real processes: generated mixed-fleet and online scenarios of both presets
+/// give the local engine's result file (each robot-node learns a task from the world's
+/// announcement at its release).
+#[test]
+fn mixed_fleets_and_online_tasks_equal_the_local_engine() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let fleet = "2:speed=0.02,capacity=3,max_range=3;2;2:speed=0.007,capacity=9";
+    for preset in ["bigcam", "capamtd"] {
+        for (tag, extra) in [
+            ("online", vec!["--online", "0.5"]),
+            ("mixed", vec!["--fleet", fleet]),
+            ("both", vec!["--online", "0.3", "--fleet", fleet]),
+        ] {
+            let mut args = vec!["--preset", preset, "--tasks", "50", "--seed", "4"];
+            args.extend(extra);
+            let tag = format!("{preset}-{tag}");
+            let result = swarm_equals_local(dir.path(), &tag, &args);
+            assert_eq!(result.produced_by.policies.len(), 6, "{tag}: 6 robots");
+        }
+    }
+    // The shipped learned policies (an incentive and a direct one) on the robots' copy: their
+    // features never read a task before its announcement.
+    for policy in ["bigcam-ppo-50x6", "capam-ppo-50x6"] {
+        let file = format!("{}/../policies/{policy}.onnx", env!("CARGO_MANIFEST_DIR"));
+        let args = [
+            "--preset", "capamtd", "--tasks", "50", "--seed", "5", "--online", "0.5", "--fleet",
+            fleet, "--policy", &file,
+        ];
+        let result = swarm_equals_local(dir.path(), &format!("{policy}-both"), &args);
+        assert!(
+            result.produced_by.policies[0].starts_with(&format!("onnx:{}", &policy[..10])),
+            "{policy}: {:?}",
+            result.produced_by.policies
+        );
+    }
+}
+
+/// SPEC 7.3 on real processes: robots fail as the scenario schedules (by time and by event
+/// index, one before the first decision), each robot-node crashes for real (SIGKILL, no
+/// goodbye) at that point of the event order, the world goes on once its liveliness token is
+/// gone, and the result file, failures included, equals the local engine's, on both presets.
+#[test]
+fn scheduled_failures_crash_real_robot_nodes_and_equal_the_local_engine() {
+    use mrta_common::scenario::FailureSpec;
+    let dir = tempfile::tempdir().expect("tempdir");
+    for (preset, robots) in [
+        (mrta_common::preset::Preset::Bigcam, 6),
+        (mrta_common::preset::Preset::Capamtd, 8),
+    ] {
+        let mut s = preset.generate(50, robots, 9);
+        let alpha = s.alpha();
+        s.failures = vec![
+            FailureSpec {
+                robot: 1,
+                time: Some(alpha * 0.2),
+                event: None,
+            },
+            FailureSpec {
+                robot: 3,
+                time: None,
+                event: Some(25),
+            },
+            FailureSpec {
+                robot: 4,
+                time: None,
+                event: Some(0),
+            },
+        ];
+        let file = dir.path().join(format!("{preset:?}.json"));
+        std::fs::write(&file, s.to_json()).expect("write scenario");
+        let tag = format!("{preset:?}-failures");
+        let result = swarm_equals_local(
+            dir.path(),
+            &tag,
+            &["--scenario", file.to_str().expect("utf-8")],
+        );
+        let applied: Vec<u32> = result
+            .failures
+            .iter()
+            .filter(|f| f.time.is_some())
+            .map(|f| f.robot)
+            .collect();
+        assert_eq!(
+            applied.len(),
+            3,
+            "{tag}: every failure applied: {:?}",
+            result.failures
+        );
+    }
+}

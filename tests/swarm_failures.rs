@@ -14,31 +14,79 @@ use mrta_launch::swarm::{free_port, run_swarm, SwarmOptions};
 use mrta_swarm::wire::{self, Msg, WIRE_VERSION};
 use support::*;
 
+/// The local engine on `scenario` with `result`'s failures given back as `{robot, event}`: its
+/// result, after checking that its decision log and failures are `result`'s, bit for bit.
+fn replays_on_the_local_engine(
+    scenario: &mrta_common::Scenario,
+    result: &mrta_common::result::RunResult,
+    seed: u64,
+    tag: &str,
+) -> mrta_common::result::RunResult {
+    let mut replay = scenario.clone();
+    replay.failures = result
+        .failures
+        .iter()
+        .map(|f| mrta_common::scenario::FailureSpec {
+            robot: f.robot,
+            time: None,
+            event: Some(f.event),
+        })
+        .collect();
+    let (local, _) = mrta_launch::run::run_local(&replay, BuiltinPolicy::Expert, seed);
+    assert_same_log(&result.decisions, &local.decisions, tag);
+    assert_eq!(result.failures, local.failures, "{tag}: the same failures");
+    local
+}
+
+/// A robot-node killed from outside (SIGKILL, at moments nobody scheduled): the run goes on and
+/// succeeds, its result lists the failure with the event index at which the world applied it,
+/// and the local engine given exactly that list (`{robot, event}`) reproduces the decision log
+/// bit for bit. Several moments, both presets, two sizes; no process is left.
 #[test]
-fn a_robot_killed_mid_run_fails_the_run_naming_it_and_leaves_no_process() {
-    let scenario = Preset::Bigcam.generate(100, 12, 6);
-    let run_id = unique_run_id("kill");
-    let port = free_port().expect("port");
-    let opts = SwarmOptions {
-        // SIGKILL robot 3 once the world reports 20 events done.
-        kill_robot_at: Some((3, 20)),
-        ..options(&run_id, port)
-    };
-    let err = run_swarm(&scenario, "expert", 6, &opts).expect_err("the run must fail");
-    let msg = format!("{err:#}");
-    assert!(
-        msg.contains("robot 3 left the run"),
-        "error names the robot: {msg}"
-    );
-    assert!(
-        msg.contains("liveliness"),
-        "error says how it was seen: {msg}"
-    );
-    assert_eq!(
-        processes_with(&run_id),
-        Vec::<u32>::new(),
-        "processes left behind"
-    );
+fn a_robot_killed_mid_run_fails_and_the_run_goes_on() {
+    let mut cases = 0;
+    for (preset, tasks, robots) in [
+        (Preset::Bigcam, 50, 6),
+        (Preset::Capamtd, 50, 8),
+        (Preset::Bigcam, 100, 12),
+        (Preset::Capamtd, 100, 12),
+    ] {
+        for (victim, after) in [(3, 1), (0, 7), (robots - 1, 20), (2, 45)] {
+            let seed = 6;
+            let scenario = preset.generate(tasks, robots, seed);
+            let tag = format!("kill-{preset:?}-{tasks}x{robots}-{victim}-{after}");
+            let run_id = unique_run_id(&tag);
+            let port = free_port().expect("port");
+            let opts = SwarmOptions {
+                // SIGKILL the victim once the world reports `after` events done.
+                kill_robot_at: Some((victim, after)),
+                ..options(&run_id, port)
+            };
+            let run = run_swarm(&scenario, "expert", seed, &opts)
+                .unwrap_or_else(|e| panic!("{tag}: the run goes on: {e:#}"));
+            let result = run.result;
+            let listed: Vec<_> = result
+                .failures
+                .iter()
+                .filter(|f| f.time.is_some())
+                .collect();
+            assert_eq!(listed.len(), 1, "{tag}: one failure: {:?}", result.failures);
+            assert_eq!(listed[0].robot, victim, "{tag}");
+            assert!(
+                listed[0].event >= after,
+                "{tag}: after the kill: {:?}",
+                listed[0]
+            );
+            replays_on_the_local_engine(&scenario, &result, seed, &tag);
+            assert_eq!(
+                processes_with(&run_id),
+                Vec::<u32>::new(),
+                "{tag}: processes left"
+            );
+            cases += 1;
+        }
+    }
+    assert_eq!(cases, 16);
 }
 
 #[test]
@@ -218,6 +266,7 @@ fn malformed_and_foreign_version_messages_on_the_run_keys_crash_nothing() {
                 robot: 0,
                 action: Action::Retire,
                 seconds: 0.0,
+                fallback: false,
             },
         );
         for key in &keys {
@@ -255,4 +304,280 @@ fn malformed_and_foreign_version_messages_on_the_run_keys_crash_nothing() {
         Vec::<u32>::new(),
         "processes left behind"
     );
+}
+
+/// The handshake before event 0: a robot-node started with another seed, or with another
+/// scenario, is refused by the world before the run starts, with an error that names the robot
+/// and what differs; no result file is written, and every process exits.
+#[test]
+fn a_robot_of_another_seed_or_scenario_is_refused_before_event_0() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = |name: &str| dir.path().join(name).to_str().expect("utf-8").to_string();
+    let scenario = path("s.json");
+    let other = path("other.json");
+    std::fs::write(&scenario, Preset::Bigcam.generate(10, 2, 1).to_json()).expect("scenario");
+    std::fs::write(&other, Preset::Bigcam.generate(10, 2, 2).to_json()).expect("scenario");
+    let key = path("key");
+    ok(
+        &wait_bounded(mrta(["key", "--out", &key]), Duration::from_secs(10), "key"),
+        "mrta key",
+    );
+    for (tag, robot_scenario, robot_seed, says) in [
+        ("seed", &scenario, "2", "its seed is 2, this run's 1"),
+        ("scenario", &other, "1", "its scenario has SHA-256"),
+    ] {
+        let run_id = unique_run_id(&format!("handshake-{tag}"));
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port().expect("port"));
+        let out = path(&format!("{tag}-result.json"));
+        let common = |s: &str, seed: &str| -> Vec<String> {
+            [
+                "--scenario",
+                s,
+                "--run-id",
+                &run_id,
+                "--key-file",
+                &key,
+                "--seed",
+                seed,
+            ]
+            .iter()
+            .map(|a| a.to_string())
+            .collect()
+        };
+        let mut world_args = vec!["world-sim".to_string(), "--listen".into(), endpoint.clone()];
+        world_args.extend(common(&scenario, "1"));
+        world_args.extend([
+            "--out".to_string(),
+            out.clone(),
+            "--startup-timeout".into(),
+            "30".into(),
+        ]);
+        let world = mrta(&world_args);
+        let robot = |k: &str, s: &str, seed: &str| {
+            let mut args = vec![
+                "robot-node".to_string(),
+                "--robot".into(),
+                k.into(),
+                "--connect".into(),
+                endpoint.clone(),
+                "--timeout".into(),
+                "5".into(),
+            ];
+            args.extend(common(s, seed));
+            mrta(&args)
+        };
+        let r0 = robot("0", &scenario, "1");
+        let r1 = robot("1", robot_scenario, robot_seed);
+        let limit = Duration::from_secs(60);
+        let w = wait_bounded(world, limit, "world-sim");
+        let err = String::from_utf8_lossy(&w.stderr).into_owned();
+        assert!(!w.status.success(), "{tag}: the world refuses the run");
+        assert!(
+            err.contains("robot 1 does not belong to this run") && err.contains(says),
+            "{tag}: the error names the robot and what differs: {err}"
+        );
+        assert!(
+            !std::path::Path::new(&out).exists(),
+            "{tag}: no result file"
+        );
+        // Each robot exits: told Stop, or on the world's token going, or (one that joined
+        // after the world left) for want of a world within its timeout.
+        for (k, r) in [(0, r0), (1, r1)] {
+            let _ = wait_bounded(r, limit, &format!("{tag}: robot-node {k}"));
+        }
+        assert_eq!(
+            processes_with(&run_id),
+            Vec::<u32>::new(),
+            "{tag}: processes left"
+        );
+    }
+}
+
+/// A world-sim killed mid-run: `mrta run` exits 1 with a message that says so and writes no
+/// result (the launcher's drill); and, with processes started by hand, every robot-node exits
+/// on its own within 5 s (it sees the world's liveliness token go), leaving no process.
+#[test]
+fn a_world_sim_killed_mid_run_ends_every_robot_node() {
+    let scenario = Preset::Bigcam.generate(100, 12, 3);
+    let run_id = unique_run_id("world-killed");
+    let port = free_port().expect("port");
+    let opts = SwarmOptions {
+        kill_world_at: Some(30),
+        ..options(&run_id, port)
+    };
+    let err = run_swarm(&scenario, "expert", 3, &opts).expect_err("the run fails");
+    assert!(format!("{err:#}").contains("world-sim"), "{err:#}");
+    assert_eq!(processes_with(&run_id), Vec::<u32>::new(), "processes left");
+    let run_dir = std::env::temp_dir().join(format!("mrta-swarm-{run_id}"));
+    assert!(
+        !run_dir.exists(),
+        "the run directory {} is removed",
+        run_dir.display()
+    );
+
+    // By hand: the robots are nobody's children but their own.
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = |name: &str| dir.path().join(name).to_str().expect("utf-8").to_string();
+    let file = path("s.json");
+    std::fs::write(&file, scenario.to_json()).expect("scenario");
+    let key = path("key");
+    ok(
+        &wait_bounded(mrta(["key", "--out", &key]), Duration::from_secs(10), "key"),
+        "mrta key",
+    );
+    let run_id = unique_run_id("world-killed-by-hand");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port().expect("port"));
+    let common = ["--scenario", &file, "--run-id", &run_id, "--key-file", &key];
+    let mut world = Command::new(MRTA)
+        .args([
+            "world-sim",
+            "--status",
+            "--listen",
+            &endpoint,
+            "--out",
+            &path("r.json"),
+        ])
+        .args(common)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("world-sim starts");
+    let robots: Vec<_> = (0..12)
+        .map(|k| {
+            let k = k.to_string();
+            mrta(
+                ["robot-node", "--robot", &k, "--connect", &endpoint]
+                    .into_iter()
+                    .chain(common),
+            )
+        })
+        .collect();
+    // Read the world's status until 30 events are done, then SIGKILL it.
+    let stdout = world.stdout.take().expect("status pipe");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let done = line
+                .strip_prefix("progress ")
+                .and_then(|r| r.split(' ').next())
+                .and_then(|n| n.parse::<u64>().ok());
+            if done.is_some_and(|n| n >= 30) {
+                let _ = tx.send(());
+                return;
+            }
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(60))
+        .expect("30 events within 60 s");
+    world.kill().expect("SIGKILL the world-sim");
+    let _ = world.wait();
+    let killed = std::time::Instant::now();
+    for (k, r) in robots.into_iter().enumerate() {
+        let out = wait_bounded(r, Duration::from_secs(5), &format!("robot-node {k}"));
+        assert!(!out.status.success(), "robot-node {k} reports the loss");
+    }
+    let took = killed.elapsed();
+    assert!(took < Duration::from_secs(5), "the robots took {took:?}");
+    assert!(!dir.path().join("r.json").exists(), "no result file");
+    assert_eq!(processes_with(&run_id), Vec::<u32>::new(), "processes left");
+}
+
+/// A robot that stops answering (SIGSTOP: its TCP link stays open) is declared failed once
+/// zenoh's lease runs out (`--lease`, 1 s here), then handled like any lost robot: the run goes
+/// on, and its result replays on the local engine. The launcher SIGKILLs the robot the world
+/// declared failed (fencing it); no process is left.
+#[test]
+fn a_robot_that_stops_answering_is_declared_failed_after_the_lease() {
+    for preset in [Preset::Bigcam, Preset::Capamtd] {
+        let scenario = preset.generate(50, 6, 4);
+        let tag = format!("sigstop-{preset:?}");
+        let run_id = unique_run_id(&tag);
+        let port = free_port().expect("port");
+        let mut opts = SwarmOptions {
+            stop_robot_at: Some((2, 10)),
+            ..options(&run_id, port)
+        };
+        opts.zenoh.lease = Some(1.0);
+        let started = std::time::Instant::now();
+        let run = run_swarm(&scenario, "expert", 4, &opts)
+            .unwrap_or_else(|e| panic!("{tag}: the run goes on: {e:#}"));
+        eprintln!(
+            "{tag}: {:.2} s with a stopped robot and a 1 s lease",
+            started.elapsed().as_secs_f64()
+        );
+        let f: Vec<_> = run
+            .result
+            .failures
+            .iter()
+            .filter(|f| f.time.is_some())
+            .collect();
+        assert_eq!(f.len(), 1, "{tag}: {:?}", run.result.failures);
+        assert_eq!(f[0].robot, 2);
+        replays_on_the_local_engine(&scenario, &run.result, 4, &tag);
+        assert_eq!(
+            processes_with(&run_id),
+            Vec::<u32>::new(),
+            "{tag}: processes left"
+        );
+    }
+}
+
+/// Kills at exact points of the protocol (the world holds event N and the launcher SIGKILLs its
+/// decider before its choice, or a holder the decider waits for): the decider's failure comes
+/// just before decision N (its event is taken back), a holder's just before N + 1 (the world
+/// answers for it); each result replays on the local engine bit for bit.
+#[test]
+fn exact_kills_of_the_decider_and_of_a_holder_replay_on_the_local_engine() {
+    use mrta_launch::swarm::Victim;
+    for preset in [Preset::Bigcam, Preset::Capamtd] {
+        for (event, victim) in [
+            (0, Victim::Decider),
+            (9, Victim::Decider),
+            (30, Victim::Decider),
+            (10, Victim::Holder),
+            (31, Victim::Holder),
+        ] {
+            let scenario = preset.generate(60, 8, 5);
+            let tag = format!("hold-{preset:?}-{event}-{victim:?}");
+            let run_id = unique_run_id(&tag);
+            let port = free_port().expect("port");
+            let opts = SwarmOptions {
+                kill_at_hold: Some((event, victim)),
+                ..options(&run_id, port)
+            };
+            let run = run_swarm(&scenario, "expert", 5, &opts)
+                .unwrap_or_else(|e| panic!("{tag}: the run goes on: {e:#}"));
+            let f: Vec<_> = run
+                .result
+                .failures
+                .iter()
+                .filter(|f| f.time.is_some())
+                .collect();
+            assert_eq!(f.len(), 1, "{tag}: {:?}", run.result.failures);
+            let expected = match victim {
+                Victim::Decider => event,
+                _ => event + 1,
+            };
+            assert_eq!(
+                f[0].event, expected,
+                "{tag}: the failure's place: {:?}",
+                f[0]
+            );
+            let local = replays_on_the_local_engine(&scenario, &run.result, 5, &tag);
+            if victim == Victim::Decider {
+                // The robot that decided event N in the replay is not the one killed.
+                assert_ne!(local.decisions[event as usize].robot, f[0].robot, "{tag}");
+            }
+            assert_eq!(
+                processes_with(&run_id),
+                Vec::<u32>::new(),
+                "{tag}: processes left"
+            );
+        }
+    }
 }

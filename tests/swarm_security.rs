@@ -101,6 +101,7 @@ fn a_foreign_session_that_forges_and_replays_changes_nothing() {
                         robot: event.robot,
                         action: Action::Retire,
                         seconds: 0.0,
+                        fallback: false,
                     },
                 ));
                 for &h in from {
@@ -125,7 +126,15 @@ fn a_foreign_session_that_forges_and_replays_changes_nothing() {
                             stats: NodeStats::default(),
                         },
                     ));
-                    forge.push((world.clone(), Msg::Hello { robot: 1 }));
+                    forge.push((
+                        world.clone(),
+                        Msg::Hello {
+                            robot: 1,
+                            policy: "expert".into(),
+                            scenario: String::new(),
+                            seed: 0,
+                        },
+                    ));
                     // Tokens of a robot and of the world: one kept, one dropped at once.
                     for name in ["robot/1", "world", "robot/2"] {
                         let token = session

@@ -8,7 +8,7 @@
 mod support;
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use mrta_launch::swarm::free_port;
@@ -73,18 +73,6 @@ fn tls_config(path: &Path, ca: &Path, own: &Pem) {
         key = own.key.display(),
     );
     std::fs::write(path, text).expect("write zenoh config");
-}
-
-/// Children killed (SIGKILL) when the test ends, also on failure.
-struct Reap(Vec<Child>);
-
-impl Drop for Reap {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
 }
 
 fn s(p: &Path) -> String {

@@ -48,10 +48,11 @@ pub struct Workspace {
     /// One row's candidate edges (weight, column) while the graph is built.
     candidates: Vec<(f64, usize)>,
     /// Expert weights per distinct row start (NaN: no edge), `open.len()` per class; rows that
-    /// start at the same place and time with the same range share them (at t = 0, all rows).
+    /// start at the same place and time with the same range and speed share them (at t = 0,
+    /// all rows of a homogeneous team).
     omega: Vec<f64>,
-    /// (start, time, range) of each class in `omega`.
-    classes: Vec<(Point, f64, f64)>,
+    /// (start, time, range, speed) of each class in `omega`.
+    classes: Vec<(Point, f64, f64, f64)>,
 }
 
 /// A policy: given the view and the prepared workspace (outstanding, open, feasible filled in),
@@ -74,12 +75,13 @@ pub fn tie_break(k: u32, i: u32) -> f64 {
 }
 
 /// Whether the edge (row, task i) exists; if so its expert weight omega = l * exp(-f / alpha),
-/// before the tie-break. f = s + d(q, x_i) / v, l = range - d(q, x_i) - d(x_i, depot).
+/// before the tie-break. f = s + d(q, x_i) / v_k (the row's robot's speed, SPEC 7.1),
+/// l = range - d(q, x_i) - d(x_i, depot).
 #[inline]
 pub fn expert_edge(env: &Env, row: &Row, i: u32) -> Option<f64> {
     let task = env.task(i);
     let d = row.start.dist(task.pos);
-    let f = env.arrival(row.time, d);
+    let f = env.arrival(row.robot, row.time, d);
     if f > task.deadline {
         return None;
     }
@@ -91,17 +93,19 @@ pub fn expert_edge(env: &Env, row: &Row, i: u32) -> Option<f64> {
     }
 }
 
-/// SPEC 3: task i is feasible for the deciding robot (the task must be open).
+/// SPEC 3: task i is feasible for the deciding robot r, at its own speed (SPEC 7.1; the task
+/// must be open).
 #[inline]
-pub fn feasible(env: &Env, own: &RobotState, t: f64, i: u32) -> bool {
+pub fn feasible(env: &Env, r: u32, own: &RobotState, t: f64, i: u32) -> bool {
     let task = env.task(i);
     let d = own.location().dist(task.pos);
-    own.payload > 0 && env.arrival(t, d) <= task.deadline && d + task.to_depot <= own.range
+    own.payload > 0 && env.arrival(r, t, d) <= task.deadline && d + task.to_depot <= own.range
 }
 
-/// Whether the robot is home: at the depot, full range and payload.
-pub fn is_home(env: &Env, own: &RobotState) -> bool {
-    own.location() == env.depot && own.range == env.max_range && own.payload == env.capacity
+/// Whether robot r is home: at the depot, its own full range and payload (SPEC 7.1).
+pub fn is_home(env: &Env, r: u32, own: &RobotState) -> bool {
+    let values = env.robot(r);
+    own.location() == env.depot && own.range == values.max_range && own.payload == values.capacity
 }
 
 impl Workspace {
@@ -131,11 +135,19 @@ impl Workspace {
         view.know.outstanding(&mut self.outstanding);
         self.open.clear();
         self.feasible.clear();
-        for (idx, (&u, task)) in self.outstanding.iter().zip(&env.tasks).enumerate() {
-            if u > 0 && task.deadline >= view.t {
+        let known = &view.know.released;
+        for (idx, ((&u, task), &released)) in self
+            .outstanding
+            .iter()
+            .zip(&env.tasks)
+            .zip(known)
+            .enumerate()
+        {
+            // A task not released yet exists for no robot (SPEC 7.2).
+            if released && u > 0 && task.deadline >= view.t {
                 let id = idx as u32 + 1;
                 self.open.push(id);
-                if feasible(env, view.own, view.t, id) {
+                if feasible(env, view.me, view.own, view.t, id) {
                     self.feasible.push(id);
                 }
             }
@@ -143,8 +155,8 @@ impl Workspace {
     }
 
     /// The bigraph rows of SPEC 4.1: the deciding robot first, then every peer with a record
-    /// that has not retired (ascending id), projected to the end of its leg; rows with payload 0
-    /// or range <= 0 dropped.
+    /// that has not retired (ascending id), projected to the end of its leg with its own speed,
+    /// max range and capacity (SPEC 7.1); rows with payload 0 or range <= 0 dropped.
     pub fn build_rows(&mut self, view: &View<'_>) {
         let env = view.env;
         let t = view.t;
@@ -172,22 +184,23 @@ impl Workspace {
                 range: rec.range_after,
                 payload: rec.payload,
             };
+            let values = env.robot(k);
             match rec.target {
                 Some(Target::Task(j)) => {
                     let w = view.know.tasks[j as usize - 1].remaining;
                     row.payload = rec.payload.saturating_sub(w);
                 }
                 Some(Target::Depot) => {
-                    row.payload = env.capacity;
-                    row.range = env.max_range;
+                    row.payload = values.capacity;
+                    row.range = values.max_range;
                 }
                 None => {}
             }
             if row.payload == 0 {
-                row.time = env.arrival(row.time, rec.dest.dist(env.depot));
+                row.time = env.arrival(k, row.time, rec.dest.dist(env.depot));
                 row.start = env.depot;
-                row.range = env.max_range;
-                row.payload = env.capacity;
+                row.range = values.max_range;
+                row.payload = values.capacity;
             }
             if row.payload > 0 && row.range > 0.0 {
                 self.rows.push(row);
@@ -211,7 +224,7 @@ impl Workspace {
         self.classes.clear();
         self.omega.clear();
         for (r, row) in self.rows.iter().enumerate() {
-            let key = (row.start, row.time, row.range);
+            let key = (row.start, row.time, row.range, env.robot(row.robot).speed);
             let class = match self.classes.iter().position(|k| *k == key) {
                 Some(class) => class,
                 None => {
@@ -316,28 +329,62 @@ impl Policy for FeasRnd {
     }
 }
 
-/// The rule of SPEC 4 that turns a policy's proposal into an action. A proposed task that is
-/// not feasible counts as no task. `wait_until` is where a wait would end; without one, a wait
-/// becomes a retirement.
+/// When robot r decides: where a wait would end, and whether a release event is pending.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pending {
+    /// The earliest pending event time strictly later than now; without one, a wait becomes a
+    /// retirement (SPEC 2).
+    pub wait_until: Option<f64>,
+    /// A release event is pending (SPEC 7.2).
+    pub release: bool,
+}
+
+/// A policy that proposes from a script, one entry per decision (then nothing): hand-made
+/// scenarios in tests drive robots with it.
+#[derive(Debug, Default)]
+pub struct Scripted(pub std::collections::VecDeque<Option<u32>>);
+
+impl Scripted {
+    pub fn new(script: Vec<Option<u32>>) -> Self {
+        Scripted(script.into())
+    }
+}
+
+impl Policy for Scripted {
+    fn name(&self) -> &str {
+        "script"
+    }
+
+    fn choose(&mut self, _view: &View<'_>, _ws: &mut Workspace) -> Option<u32> {
+        self.0.pop_front().flatten()
+    }
+}
+
+/// The rule of SPEC 4 that turns robot r's proposal into an action. A proposed task that is
+/// not feasible counts as no task. A home robot without a feasible task retires, unless a
+/// release event is pending: then it waits (SPEC 7.2).
 pub fn resolve(
     env: &Env,
+    r: u32,
     own: &RobotState,
     feasible: &[u32],
     proposal: Option<u32>,
-    wait_until: Option<f64>,
+    pending: Pending,
 ) -> Action {
     if let Some(i) = proposal {
         if feasible.binary_search(&i).is_ok() {
             return Action::Task(i);
         }
     }
-    let home = is_home(env, own);
+    let home = is_home(env, r, own);
+    let wait = || match pending.wait_until {
+        Some(until) => Action::Wait { until },
+        None => Action::Retire,
+    };
     match (home, feasible.is_empty()) {
         (false, _) => Action::Depot,
-        (true, false) => match wait_until {
-            Some(until) => Action::Wait { until },
-            None => Action::Retire,
-        },
+        (true, false) => wait(),
+        (true, true) if pending.release => wait(),
         (true, true) => Action::Retire,
     }
 }

@@ -73,6 +73,12 @@ pub enum FileError {
         path: PathBuf,
         source: ScenarioError,
     },
+    #[error(
+        "scenario file {} is a robots' copy (its online tasks are withheld): the world and the \
+         local engine need the full scenario",
+        .0.display()
+    )]
+    RobotsCopy(PathBuf),
     #[error("{} is not a file path", .0.display())]
     NotAFile(PathBuf),
     #[error("cannot write {}", .path.display())]
@@ -183,7 +189,18 @@ pub fn read_bounded_string(path: &Path, cap: u64, what: &str) -> Result<String, 
 
 /// Reads and validates a scenario file (at most [`SCENARIO_FILE_MAX`] bytes); the error names
 /// the file and the bad field.
+/// A robots' copy ([`Scenario::robots_copy`]) is refused: everything but a robot-node needs
+/// every task.
 pub fn read_scenario(path: &Path) -> Result<Scenario, FileError> {
+    let s = read_robots_scenario(path)?;
+    if s.withheld.is_some() {
+        return Err(FileError::RobotsCopy(path.to_path_buf()));
+    }
+    Ok(s)
+}
+
+/// Reads a scenario for a robot-node: a full scenario or a robots' copy.
+pub fn read_robots_scenario(path: &Path) -> Result<Scenario, FileError> {
     let text = read_bounded_string(path, SCENARIO_FILE_MAX, "scenario file")?;
     Scenario::from_json(&text).map_err(|source| FileError::BadScenario {
         path: path.to_path_buf(),

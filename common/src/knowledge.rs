@@ -77,37 +77,91 @@ pub struct TaskRecord {
 }
 
 /// One robot's knowledge: a record per robot (by id) and per task (`tasks[i - 1]` is task i).
+///
+/// A task not released yet (SPEC 7.2) has no record: its slot in `tasks` holds a placeholder
+/// that nothing reads (`released[i - 1]` is false), until the release event writes its first
+/// record. Every robot gains that record at the same event, so no merge ever meets a
+/// placeholder on one side and a record on the other.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Knowledge {
     pub robots: Vec<RobotRecord>,
     pub tasks: Vec<TaskRecord>,
+    /// `released[i - 1]`: task i exists for this robot.
+    pub released: Vec<bool>,
 }
 
 impl Knowledge {
-    /// Everyone at the depot, full, at t = 0; every task at its initial demand.
+    /// Everyone at the depot, full (its own max range and capacity, SPEC 7.1), at t = 0; every
+    /// task released at t = 0 at its initial demand, the others without a record yet.
     pub fn initial(env: &Env) -> Self {
-        let robot = RobotRecord {
-            target: Some(Target::Depot),
-            departure: 0.0,
-            arrival: 0.0,
-            dest: env.depot,
-            range_after: env.max_range,
-            payload: env.capacity,
-            retired: false,
-            stamp: Stamp::INITIAL,
-        };
         Knowledge {
-            robots: vec![robot; env.robots as usize],
+            robots: (0..env.robots)
+                .map(|k| {
+                    let own = env.robot(k);
+                    RobotRecord {
+                        target: Some(Target::Depot),
+                        departure: 0.0,
+                        arrival: 0.0,
+                        dest: env.depot,
+                        range_after: own.max_range,
+                        payload: own.capacity,
+                        retired: false,
+                        stamp: Stamp::INITIAL,
+                    }
+                })
+                .collect(),
             tasks: env
                 .tasks
                 .iter()
                 .map(|t| TaskRecord {
-                    remaining: t.demand,
+                    // No record of an unreleased task is held (SPEC 7.2); this placeholder is
+                    // never read, and a robots' copy does not know the demand anyway.
+                    remaining: if t.release <= 0.0 { t.demand } else { 0 },
                     observed_at: 0.0,
                     stamp: Stamp::INITIAL,
                 })
                 .collect(),
+            released: env.tasks.iter().map(|t| t.release <= 0.0).collect(),
         }
+    }
+
+    /// Robot k has failed at `t_f`, stopped at `at` (SPEC 7.3): its record becomes the
+    /// failure record, which supersedes every record of k (stamp (t_f, +inf)).
+    pub fn fail(&mut self, k: u32, at: Point, t_f: f64) {
+        self.robots[k as usize] = RobotRecord {
+            target: None,
+            departure: t_f,
+            arrival: t_f,
+            dest: at,
+            range_after: 0.0,
+            payload: 0,
+            retired: true,
+            stamp: Stamp {
+                time: t_f,
+                event: i64::MAX,
+            },
+        };
+    }
+
+    /// The release event of task `id` (SPEC 7.2): its first record, initial demand observed at
+    /// the release time, stamp (release, -1). Returns false (and changes nothing) if the task
+    /// was released already.
+    pub fn release(&mut self, env: &Env, id: u32) -> bool {
+        let idx = id as usize - 1;
+        if self.released[idx] {
+            return false;
+        }
+        let task = env.task(id);
+        self.tasks[idx] = TaskRecord {
+            remaining: task.demand,
+            observed_at: task.release,
+            stamp: Stamp {
+                time: task.release,
+                event: -1,
+            },
+        };
+        self.released[idx] = true;
+        true
     }
 
     /// Keeps, per robot and per task, the record with the larger stamp. Returns how many records

@@ -13,6 +13,7 @@ pub mod files;
 pub mod geom;
 pub mod knowledge;
 pub mod local;
+pub mod markup;
 pub mod matching;
 pub mod measure;
 pub mod preset;
@@ -20,6 +21,7 @@ pub mod result;
 pub mod rng;
 pub mod robot;
 pub mod scenario;
+pub mod variant;
 pub mod world;
 
 pub use geom::Point;

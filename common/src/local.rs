@@ -45,6 +45,10 @@ pub struct LocalEngine<'e> {
     pub decisions: Vec<Decision>,
     /// The robots in range of the current event's robot.
     in_range: Vec<usize>,
+    /// How many of the world's released tasks every robot has been given.
+    released: usize,
+    /// How many of the world's failures every robot has been given.
+    failed: usize,
 }
 
 impl<'e> LocalEngine<'e> {
@@ -60,6 +64,8 @@ impl<'e> LocalEngine<'e> {
             in_range: Vec::with_capacity(brains.len()),
             brains,
             decisions: Vec::new(),
+            released: 0,
+            failed: 0,
         }
     }
 
@@ -67,7 +73,10 @@ impl<'e> LocalEngine<'e> {
     /// SPEC 3 exchange (robots in range send what they know). `None` ends the episode.
     pub fn begin_event(&mut self) -> Option<Event> {
         let env = self.env;
-        let ev = self.world.next_event(env)?;
+        let next = self.world.next_event(env);
+        self.take_releases();
+        self.take_failures();
+        let ev = next?;
         let r = ev.robot as usize;
         self.brains[r].begin(env, &ev);
         debug_assert_eq!(
@@ -75,13 +84,13 @@ impl<'e> LocalEngine<'e> {
             "robot {r} knows its own state"
         );
         let here = self.brains[r].position(ev.time);
-        let brains = &self.brains;
+        let (brains, world) = (&self.brains, &self.world);
         channel::peers_in_range(
             env,
             r,
             brains.len(),
             here,
-            |k| brains[k].position(ev.time),
+            |k| (!world.is_down(k)).then(|| brains[k].position(ev.time)),
             &mut self.in_range,
         );
         for &k in &self.in_range {
@@ -89,6 +98,35 @@ impl<'e> LocalEngine<'e> {
             me.know.merge(&peer.know);
         }
         Some(ev)
+    }
+
+    /// Gives every robot the record of each task the world released since the last call
+    /// (SPEC 7.2: a command centre's broadcast, whatever the comm range).
+    fn take_releases(&mut self) {
+        let released = self.world.released();
+        if released.len() == self.released {
+            return;
+        }
+        for &task in &released[self.released..] {
+            for brain in &mut self.brains {
+                brain.release(self.env, task);
+            }
+        }
+        self.released = released.len();
+    }
+
+    /// Gives every other robot the failure record of each robot that failed since the last
+    /// call (SPEC 7.3: a network-wide loss of liveliness, whatever the comm range).
+    fn take_failures(&mut self) {
+        let failures = self.world.failures();
+        for f in &failures[self.failed..] {
+            for brain in &mut self.brains {
+                if brain.id != f.robot {
+                    brain.know.fail(f.robot, f.at, f.time);
+                }
+            }
+        }
+        self.failed = failures.len();
     }
 
     /// Finishes event `ev`: step 2 (the robot chooses), the world applies the choice, step 3

@@ -78,6 +78,7 @@ impl Preset {
                     y,
                     demand,
                     deadline,
+                    release: 0.0,
                 }
             })
             .collect();
@@ -90,8 +91,11 @@ impl Preset {
                 speed: SPEED,
                 max_range: MAX_RANGE,
                 capacity: p.capacity,
+                overrides: Vec::new(),
             },
             comm_range: p.comm_range,
+            failures: Vec::new(),
+            withheld: None,
         }
     }
 }

@@ -45,6 +45,17 @@ pub struct TaskOutcome {
     pub remaining: u32,
 }
 
+/// A robot failure as the result file lists it (SPEC 7.3): give it back as `{robot, event}`
+/// to re-run the episode exactly.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FailureOutcome {
+    pub robot: u32,
+    /// t_f; `None` for a failure that never came (the episode ended first).
+    pub time: Option<f64>,
+    /// Decisions logged before it (all of them, for one that never came).
+    pub event: u64,
+}
+
 /// What produced a result: enough to reproduce it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
@@ -92,6 +103,10 @@ pub struct RunResult {
     #[serde(default)]
     pub fallbacks: u64,
     pub tasks: Vec<TaskOutcome>,
+    /// The scenario's robot failures (SPEC 7.3), applied ones first in the order applied, then
+    /// those that never came; written only when the scenario has some.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub failures: Vec<FailureOutcome>,
     pub decisions: Vec<Decision>,
 }
 
@@ -142,6 +157,25 @@ impl Episode {
             end_time: self.world.now(),
             fallbacks: 0,
             tasks,
+            failures: self
+                .world
+                .failures()
+                .iter()
+                .map(|f| FailureOutcome {
+                    robot: f.robot,
+                    time: Some(f.time),
+                    event: f.event,
+                })
+                .chain(
+                    self.world
+                        .failures_not_applied()
+                        .map(|robot| FailureOutcome {
+                            robot,
+                            time: None,
+                            event: self.world.events(),
+                        }),
+                )
+                .collect(),
             decisions: self.decisions.clone(),
         }
     }

@@ -14,6 +14,8 @@ pub enum Stream {
     Scenario,
     /// A robot's own decisions (Feas-Rnd draws, policy sampling), by robot id.
     Robot(u32),
+    /// Which tasks a generated scenario releases online, and when (SPEC 7.2, `--online`).
+    Online,
 }
 
 /// A deterministic random stream.
@@ -34,6 +36,7 @@ impl StableRng {
         let tag = match purpose {
             Stream::Scenario => 0x5343_454e_0000_0000_u64,
             Stream::Robot(k) => 0x524f_424f_0000_0000_u64 | u64::from(k),
+            Stream::Online => 0x4f4e_4c4e_0000_0000_u64,
         };
         let mut state = seed ^ tag.rotate_left(17);
         let mut bytes = [0u8; 32];

@@ -1,7 +1,7 @@
 //! One robot's decision logic: its own state, its knowledge and its policy. The local engine
 //! runs M of these in one process; each robot-node process runs one, unchanged.
 
-use crate::decision::{resolve, Policy, View, Workspace};
+use crate::decision::{resolve, Pending, Policy, View, Workspace};
 use crate::env::{Env, Target};
 use crate::geom::Point;
 use crate::knowledge::{Knowledge, RobotRecord, Stamp, TaskRecord};
@@ -31,7 +31,7 @@ impl RobotBrain {
     pub fn new(env: &Env, id: u32, policy: Box<dyn Policy>) -> Self {
         RobotBrain {
             id,
-            state: RobotState::start(env),
+            state: RobotState::start(env, id),
             know: Knowledge::initial(env),
             policy,
             ws: Workspace::with_capacity(env.robots as usize, env.num_tasks()),
@@ -52,10 +52,16 @@ impl RobotBrain {
         self.state.leg.position(t)
     }
 
+    /// The release event of task `id` (SPEC 7.2): the task's first record. False if it was
+    /// released already.
+    pub fn release(&mut self, env: &Env, id: u32) -> bool {
+        self.know.release(env, id)
+    }
+
     /// The start of event `ev`: ends the leg (refill at the depot) and turns what the world said
     /// about a task arrival into the robot's payload and a fresh task record.
     pub fn begin(&mut self, env: &Env, ev: &Event) {
-        let reached = self.state.arrive(env, ev.time);
+        let reached = self.state.arrive(env, self.id, ev.time);
         if let (Some(Target::Task(i)), Some(a)) = (reached, ev.task_arrival) {
             debug_assert_eq!(a.task, i, "the world reports the task the robot went to");
             self.state.payload -= a.delivered.min(self.state.payload);
@@ -82,7 +88,18 @@ impl RobotBrain {
         };
         self.ws.prepare(&view);
         let proposal = self.policy.choose(&view, &mut self.ws);
-        resolve(env, &self.state, &self.ws.feasible, proposal, ev.wait_until)
+        let pending = Pending {
+            wait_until: ev.wait_until,
+            release: ev.release_pending,
+        };
+        resolve(
+            env,
+            self.id,
+            &self.state,
+            &self.ws.feasible,
+            proposal,
+            pending,
+        )
     }
 
     /// Decides at event `ev` (after `begin` and after merging what peers in range sent):
@@ -97,28 +114,35 @@ impl RobotBrain {
     fn commit(&mut self, env: &Env, ev: &Event, action: Action) {
         let t = ev.time;
         let payload = self.state.payload;
-        self.state.depart(env, t, action);
-        let target = match action {
-            Action::Task(i) => Some(Target::Task(i)),
-            Action::Depot => Some(Target::Depot),
-            Action::Wait { .. } | Action::Retire => None,
-        };
-        let leg = self.state.leg;
-        let record = RobotRecord {
-            target,
-            departure: t,
-            arrival: leg.arrival,
-            dest: leg.to,
-            range_after: self.state.range,
-            payload,
-            retired: self.state.retired,
-            stamp: Stamp::new(t, ev.index),
-        };
+        self.state.depart(env, self.id, t, action);
+        let record = plan_record(ev, payload, &self.state, action.target());
         self.know.offer_robot(self.id, record);
     }
 
     /// The workspace of the last decision (open, feasible, rows, bigraph), for tools and tests.
     pub fn workspace(&self) -> &Workspace {
         &self.ws
+    }
+}
+
+/// The record of the plan a robot made at event `ev`: `payload` on board when it left, `after`
+/// its state once the action is applied, `target` where it goes (`None` for a wait or
+/// retirement). The swarm's world builds the same record from its truth (docs/swarm.md,
+/// "Robot failures").
+pub fn plan_record(
+    ev: &Event,
+    payload: u32,
+    after: &RobotState,
+    target: Option<Target>,
+) -> RobotRecord {
+    RobotRecord {
+        target,
+        departure: ev.time,
+        arrival: after.leg.arrival,
+        dest: after.leg.to,
+        range_after: after.range,
+        payload,
+        retired: after.retired,
+        stamp: Stamp::new(ev.time, ev.index),
     }
 }

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use mrta_common::preset::Preset;
 use mrta_common::scenario::{MAX_RANGE, MAX_ROBOTS, MAX_TASKS};
+use mrta_common::variant::{Fleet, Variant};
 
 /// Decentralized multi-robot task allocation for collective transport (MRTA-CT).
 ///
@@ -23,9 +24,21 @@ pub enum Command {
     Generate(GenerateArgs),
     /// Run one episode and write its result file (docs/spec.md section 5).
     Run(RunArgs),
+    /// Write an episode viewer: one self-contained HTML file (data and code inline, loads
+    /// nothing) that replays a result on its scenario: robots moving along their legs, tasks
+    /// served or missed, comm links, a timeline (docs/view.md).
+    View(crate::view::ViewArgs),
     /// Write a new run key (for `world-sim` and `robot-node --key-file` across hosts): 32
     /// random bytes as 64 hexadecimal digits, readable by the owner only.
     Key(KeyArgs),
+    /// Write the robots' copy of a scenario (for `robot-node --scenario` across hosts): the
+    /// tasks released online (`release` > 0) are withheld, and the world announces each at its
+    /// release. A scenario without online tasks is copied as it is.
+    RobotsCopy(RobotsCopyArgs),
+    /// A plain zenoh router for runs across hosts (one per host, robots connect to their own):
+    /// it forwards the run's messages and liveliness, holds no state of the run, and runs
+    /// until it is killed or, with --lifeline, until its standard input closes.
+    Router(RouterArgs),
     /// Measure decision, matching and episode times (medians; nothing is asserted).
     Bench(BenchArgs),
     /// One robot of a swarm run (started by `mrta run --engine swarm`).
@@ -78,9 +91,43 @@ pub struct PresetArgs {
     /// Number of tasks, at most 100000 [default: the preset's, 50].
     #[arg(long, value_parser = parse_tasks)]
     pub tasks: Option<usize>,
-    /// Number of robots, 1 to 10000 [default: the preset's, 6].
+    /// Number of robots, 1 to 10000 [default: the --fleet mix's, else the preset's, 6].
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=i64::from(MAX_ROBOTS)))]
     pub robots: Option<u32>,
+    #[command(flatten)]
+    pub variant: VariantArgs,
+}
+
+/// The variants of a preset draw (docs/spec.md 7.1, 7.2).
+#[derive(Debug, Clone, Default, Args)]
+pub struct VariantArgs {
+    /// Release this share of the tasks online (docs/spec.md 7.2), 0 to 1: round(SHARE x N)
+    /// tasks chosen at random, each released at its deadline x U[0, 0.5), drawn from the seed.
+    #[arg(long, value_name = "SHARE", value_parser = parse_share)]
+    pub online: Option<f64>,
+    /// A mixed fleet (docs/spec.md 7.1): groups `COUNT[:KEY=VALUE,...]` separated by `;`, in
+    /// robot order, keys `speed` (km/s), `max_range` (km), `capacity`; a value not given is
+    /// the preset's. E.g. "4:speed=0.01,capacity=6;2:speed=0.02,capacity=3". The counts sum
+    /// to --robots, or give it.
+    #[arg(long, value_name = "MIX", value_parser = parse_fleet)]
+    pub fleet: Option<Fleet>,
+}
+
+impl VariantArgs {
+    pub fn variant(&self) -> Variant {
+        Variant {
+            online: self.online,
+            fleet: self.fleet.clone(),
+        }
+    }
+}
+
+pub fn parse_share(s: &str) -> Result<f64, String> {
+    mrta_common::variant::parse_share(s)
+}
+
+pub fn parse_fleet(s: &str) -> Result<Fleet, String> {
+    s.parse()
 }
 
 impl Default for PresetArgs {
@@ -89,24 +136,53 @@ impl Default for PresetArgs {
             preset: Preset::Bigcam,
             tasks: None,
             robots: None,
+            variant: VariantArgs::default(),
         }
     }
 }
 
 impl PresetArgs {
-    pub fn generate(&self, seed: u64) -> mrta_common::Scenario {
+    /// The preset's draw of `seed`, with the variant applied.
+    pub fn generate(&self, seed: u64) -> anyhow::Result<mrta_common::Scenario> {
         let p = self.preset.params();
-        self.preset.generate(
-            self.tasks.unwrap_or(p.tasks),
-            self.robots.unwrap_or(p.robots),
-            seed,
-        )
+        let variant = self.variant.variant();
+        let robots = variant
+            .robots(self.robots, p.robots)
+            .map_err(anyhow::Error::msg)?;
+        let mut s = self
+            .preset
+            .generate(self.tasks.unwrap_or(p.tasks), robots, seed);
+        variant.apply(&mut s, seed).map_err(anyhow::Error::msg)?;
+        s.validate()?;
+        Ok(s)
     }
 }
 
 #[derive(Debug, Args)]
 pub struct KeyArgs {
     /// The key file to write (refused if it exists).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct RouterArgs {
+    #[command(flatten)]
+    pub zenoh: mrta_swarm::net::ZenohArgs,
+    /// The largest message it forwards, bytes (at least the run's limit: docs/swarm.md).
+    #[arg(long, value_name = "BYTES", default_value_t = 16 << 20)]
+    pub max_message_size: usize,
+    /// Exit when standard input closes.
+    #[arg(long)]
+    pub lifeline: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct RobotsCopyArgs {
+    /// The full scenario (the one the world-sim reads).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// The robots' copy to write.
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -161,7 +237,7 @@ fn parse_comm_range(s: &str) -> Result<CommRange, String> {
 #[derive(Debug, Args)]
 pub struct RunArgs {
     /// Scenario file (JSON, docs/spec.md section 1). Without it, the scenario is drawn from --preset.
-    #[arg(long, conflicts_with_all = ["preset", "tasks", "robots"])]
+    #[arg(long, conflicts_with_all = ["preset", "tasks", "robots", "online", "fleet"])]
     pub scenario: Option<PathBuf>,
     #[command(flatten)]
     pub preset: PresetArgs,
@@ -184,6 +260,9 @@ pub struct RunArgs {
     /// Result file (JSON, docs/spec.md section 5). Written whole or not at all.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Also write the episode viewer of this run (HTML, as `mrta view` writes it).
+    #[arg(long, value_name = "FILE.html")]
+    pub view: Option<PathBuf>,
     /// Print no summary.
     #[arg(long, short)]
     pub quiet: bool,
@@ -204,6 +283,10 @@ pub struct RunArgs {
     /// largest knowledge reply the scenario allows, at least 1 MiB; docs/swarm.md].
     #[arg(long, value_name = "BYTES", value_parser = mrta_swarm::args::parse_message_size)]
     pub max_message_size: Option<usize>,
+    /// Swarm: seconds of silence after which a robot (hung, stopped, cut off) is declared
+    /// failed, zenoh's link lease [default: 2].
+    #[arg(long, value_name = "SECONDS")]
+    pub lease: Option<f64>,
 }
 
 impl RunArgs {
@@ -213,6 +296,7 @@ impl RunArgs {
             connect: self.connect.clone(),
             listen: self.listen.clone(),
             zenoh_config: self.zenoh_config.clone(),
+            lease: self.lease,
         }
     }
 }

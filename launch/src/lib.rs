@@ -1,4 +1,4 @@
-//! The `mrta` command: generate scenarios, run episodes, benchmark. `main.rs` only calls
+//! The `mrta` command: generate scenarios, run episodes, view them, benchmark. `main.rs` only calls
 //! [`main`]; tests call [`run_cli`] with the same arguments a user would type.
 
 pub mod bench;
@@ -6,6 +6,7 @@ pub mod cli;
 pub mod eval;
 pub mod run;
 pub mod swarm;
+pub mod view;
 
 use std::process::ExitCode;
 
@@ -31,7 +32,10 @@ pub fn run_cli(args: cli::Cli) -> anyhow::Result<()> {
     match command {
         Command::Generate(a) => run::generate(&a),
         Command::Run(a) => run::run(&a).map(|_| ()),
+        Command::View(a) => view::run(&a),
         Command::Key(a) => run::write_key(&a),
+        Command::RobotsCopy(a) => run::robots_copy(&a),
+        Command::Router(a) => run::router(&a),
         Command::Bench(a) => bench::run(&a),
         Command::RobotNode(a) => mrta_robot_node::run(a),
         Command::WorldSim(a) => mrta_world_sim::run(a),

@@ -1,6 +1,6 @@
 //! `mrta generate` and `mrta run`.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use mrta_common::decision::BuiltinPolicy;
@@ -16,7 +16,7 @@ use mrta_common::measure::{median, DecisionTimer};
 use crate::cli::{Engine, GenerateArgs, RunArgs};
 
 pub fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
-    let json = args.preset.generate(args.seed).to_json();
+    let json = args.preset.generate(args.seed)?.to_json();
     match &args.out {
         Some(path) => Ok(write_atomic(path, &json)?),
         None => {
@@ -43,6 +43,26 @@ pub fn write_key(args: &crate::cli::KeyArgs) -> anyhow::Result<()> {
         let _ = std::fs::remove_file(&args.out);
         return Err(e).with_context(|| format!("cannot write key file {}", args.out.display()));
     }
+    Ok(())
+}
+
+/// `mrta router`: a zenoh router and nothing else, until killed (or its stdin closes).
+pub fn router(args: &crate::cli::RouterArgs) -> anyhow::Result<()> {
+    use mrta_swarm::net::{self, Net, Role};
+    let config = args.zenoh.config(Role::Router, args.max_message_size)?;
+    if args.lifeline {
+        net::exit_when_stdin_closes("router".to_string());
+    }
+    net::runtime()?.block_on(async {
+        let _net = Net::open(config, Duration::from_secs(30)).await?;
+        std::future::pending::<anyhow::Result<()>>().await
+    })
+}
+
+/// `mrta robots-copy`: the scenario without its online tasks, written whole or not at all.
+pub fn robots_copy(args: &crate::cli::RobotsCopyArgs) -> anyhow::Result<()> {
+    let scenario = read_scenario(&args.scenario)?;
+    write_atomic(&args.out, scenario.robots_copy().to_json())?;
     Ok(())
 }
 
@@ -98,7 +118,7 @@ impl Progress {
 pub fn scenario_for(args: &RunArgs) -> anyhow::Result<Scenario> {
     let mut scenario = match &args.scenario {
         Some(path) => read_scenario(path)?,
-        None => args.preset.generate(args.seed),
+        None => args.preset.generate(args.seed)?,
     };
     if let Some(c) = args.comm_range {
         scenario.comm_range = c.0;
@@ -191,8 +211,32 @@ pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
             (run.result, times)
         }
     };
+    // The viewer is made before anything is written: a run whose page cannot be made leaves
+    // no file.
+    let page = match &args.view {
+        Some(path) => {
+            let labels = crate::view::Labels {
+                scenario: args
+                    .scenario
+                    .as_ref()
+                    .map_or("preset draw".to_string(), |p| p.display().to_string()),
+                result: args
+                    .out
+                    .as_ref()
+                    .map_or("mrta run".to_string(), |p| p.display().to_string()),
+            };
+            Some((
+                path,
+                crate::view::page_for_run(&scenario, &result, &labels)?,
+            ))
+        }
+        None => None,
+    };
     if let Some(path) = &args.out {
         write_atomic(path, result.to_json())?;
+    }
+    if let Some((path, html)) = &page {
+        write_atomic(path, html)?;
     }
     if !args.quiet {
         println!(
@@ -215,6 +259,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
         );
         if let Some(path) = &args.out {
             println!("result written to {}", path.display());
+        }
+        if let Some(path) = &args.view {
+            println!("episode viewer written to {}", path.display());
         }
     }
     Ok(result)

@@ -43,6 +43,15 @@ pub struct SwarmOptions {
     pub progress: bool,
     /// Failure drill for tests: SIGKILL robot `.0` once the world reports `.1` events done.
     pub kill_robot_at: Option<(u32, u64)>,
+    /// Failure drill for tests, exact: the world holds event `.0` once it is started and this
+    /// process SIGKILLs `.1` (its decider, a holder it calls, or a robot), then the run goes on.
+    pub kill_at_hold: Option<(u64, Victim)>,
+    /// Failure drill for tests: SIGSTOP robot `.0` once the world reports `.1` events done (a
+    /// hung robot: its link stays open, and only the lease tells).
+    pub stop_robot_at: Option<(u32, u64)>,
+    /// Failure drill for tests: SIGKILL the world-sim once it reports this many events done
+    /// (the run fails: a swarm survives its robots, not its world).
+    pub kill_world_at: Option<u64>,
     /// ONNX policies: greedy or drawn (`--sample`, `--epsilon`), passed to every robot-node.
     pub sampling: Sampling,
     /// The run's message limit in bytes [default: `wire::message_limit` of the scenario].
@@ -62,6 +71,9 @@ impl Default for SwarmOptions {
             startup_timeout: 120.0,
             progress: false,
             kill_robot_at: None,
+            kill_world_at: None,
+            stop_robot_at: None,
+            kill_at_hold: None,
             sampling: Sampling::default(),
             max_message_size: None,
             zenoh: ZenohArgs::default(),
@@ -118,6 +130,16 @@ impl Drop for TempDir {
     }
 }
 
+/// Whom the exact kill drill ([`SwarmOptions::kill_at_hold`]) kills.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Victim {
+    /// The robot deciding the held event, before its choice.
+    Decider,
+    /// A holder the decider waits for.
+    Holder,
+    Robot(u32),
+}
+
 /// Runs one episode on the swarm engine. `policy` is a `--policy` value (a built-in name, an
 /// ONNX file, a per-robot config); each robot-node loads it and refuses a bad one before the
 /// run starts (`mrta run` checks it here first). The result names the policy each robot
@@ -149,6 +171,10 @@ pub fn run_swarm(
         .with_context(|| format!("cannot create {}", dir.0.display()))?;
     let scenario_path = dir.0.join("scenario.json");
     write_atomic(&scenario_path, scenario.to_json())?;
+    // The robots get the robots' copy: a task released online reaches them only in the
+    // world's announcement (SPEC 7.2).
+    let robots_path = dir.0.join("robots.json");
+    write_atomic(&robots_path, scenario.robots_copy().to_json())?;
     // The run's key: drawn here, handed to each child on the standard input this process
     // holds (never on a command line or in the environment).
     let key = RunKey::generate().map_err(|e| anyhow!("cannot draw the run's key: {e}"))?;
@@ -158,6 +184,7 @@ pub fn run_swarm(
         run_id: run_id.clone(),
         endpoint,
         scenario: scenario_path,
+        robots_scenario: robots_path,
         dir: dir.0.clone(),
         policy: policy.to_string(),
         seed,
@@ -187,6 +214,8 @@ struct Launch {
     run_id: String,
     endpoint: String,
     scenario: PathBuf,
+    /// The robots' copy of the scenario, what every robot-node reads.
+    robots_scenario: PathBuf,
     dir: PathBuf,
     policy: String,
     seed: u64,
@@ -243,10 +272,14 @@ impl Launch {
             connect: vec![self.endpoint.clone()],
             listen: Vec::new(),
             zenoh_config: self.opts.zenoh.zenoh_config.clone(),
+            lease: self.opts.zenoh.lease,
         };
         let args = RobotArgs {
             robot: k,
-            run: self.run_flags(zenoh),
+            run: RunFlags {
+                scenario: self.robots_scenario.clone(),
+                ..self.run_flags(zenoh)
+            },
             policy: self.policy.clone(),
             sampling: SamplingFlags {
                 sample: self.opts.sampling.sample,
@@ -272,6 +305,7 @@ impl Launch {
             out: Some(out.clone()),
             stats: Some(stats_path.clone()),
             status: true,
+            drill_hold: self.opts.kill_at_hold.map(|(e, _)| e),
         };
         let mut world = self
             .child("world-sim", args.to_args())
@@ -297,6 +331,8 @@ impl Launch {
         let mut ready_at: Option<f64> = None;
         let mut drawn = Instant::now();
         let mut killed: Option<u32> = None;
+        let mut pids: Vec<Option<u32>> = Vec::new();
+        let mut stopped = false;
         let ended = loop {
             tokio::select! {
                 line = lines.next_line() => match line {
@@ -304,6 +340,7 @@ impl Launch {
                         Ok(Status::Listening) => {
                             for k in 0..self.robots {
                                 let mut child = self.spawn_robot(k)?;
+                                pids.push(child.id());
                                 let mut stop = kill.subscribe();
                                 // The key at once, so the robot starts as soon as it is
                                 // spawned: robots that all waited for their keys would all
@@ -326,6 +363,19 @@ impl Launch {
                         }
                         Ok(Status::Ready) => ready_at = Some(started.elapsed().as_secs_f64()),
                         Ok(Status::Progress { events, time }) => {
+                            if let Some((k, n)) = self.opts.stop_robot_at {
+                                if !stopped && events >= n {
+                                    stopped = true;
+                                    if let Some(Some(pid)) = pids.get(k as usize) {
+                                        let _ = std::process::Command::new("kill")
+                                            .args(["-STOP", &pid.to_string()])
+                                            .status();
+                                    }
+                                }
+                            }
+                            if self.opts.kill_world_at.is_some_and(|n| events >= n) {
+                                let _ = world.start_kill();
+                            }
                             if let Some((k, n)) = self.opts.kill_robot_at {
                                 if killed.is_none() && events >= n {
                                     killed = Some(k);
@@ -336,6 +386,26 @@ impl Launch {
                                 drawn = Instant::now();
                                 eprint!("\r  events {events}, simulated time {time:.1} s   ");
                             }
+                        }
+                        Ok(Status::Held { decider, holders, .. }) => {
+                            let victim = match self.opts.kill_at_hold.map(|(_, v)| v) {
+                                Some(Victim::Decider) => Some(decider),
+                                // The first holder called, or (none called) another robot.
+                                Some(Victim::Holder) => holders
+                                    .first()
+                                    .copied()
+                                    .or(Some((decider + 1) % self.robots)),
+                                Some(Victim::Robot(k)) => Some(k),
+                                None => None,
+                            };
+                            if let Some(k) = victim {
+                                let _ = kill.send(Some(k));
+                            }
+                        }
+                        Ok(Status::Failed { robot }) => {
+                            // SPEC 7.3, as scheduled: the robot is told and crashes on its
+                            // own; SIGKILL makes sure.
+                            let _ = kill.send(Some(robot));
                         }
                         Ok(Status::Error(e)) => world_error = Some(e),
                         Err(e) => tracing::warn!("world-sim said something else: {e}"),

@@ -78,6 +78,8 @@ impl Features {
             self.col_slot[c] = slot;
         }
         self.task_feat.clear();
+        // u_i over the deciding robot's own capacity (SPEC 7.1, policy-contract.md#inputs).
+        let capacity = f64::from(env.robot(view.me).capacity);
         for &c in &self.task_cols {
             let i = ws.open[c];
             let task = env.task(i);
@@ -86,7 +88,7 @@ impl Features {
                 task.pos.x,
                 task.pos.y,
                 (task.deadline - t) / env.alpha,
-                f64::from(u) / f64::from(env.capacity),
+                f64::from(u) / capacity,
             ]);
         }
         // Robots: the deciding robot's row first, then the peers nearest first (by projected
@@ -117,11 +119,13 @@ impl Features {
         self.robot_feat.clear();
         for &ri in &self.robot_rows {
             let row = &ws.rows[ri];
+            // Each row over its own robot's max range and capacity (SPEC 7.1).
+            let own = env.robot(row.robot);
             self.robot_feat.push([
                 row.start.x,
                 row.start.y,
-                row.range / env.max_range,
-                f64::from(row.payload) / f64::from(env.capacity),
+                row.range / own.max_range,
+                f64::from(row.payload) / f64::from(own.capacity),
                 (row.time - t) / env.alpha,
             ]);
         }
@@ -236,6 +240,71 @@ fn graph_into<const W: usize>(out: &mut [f32], n: usize, rows: &[[f64; W]]) {
             let v = (1.0 / (1.0 + d2.sqrt())) as f32;
             out[i * n + j] = v;
             out[j * n + i] = v;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use mrta_common::env::Env;
+    use mrta_common::knowledge::Knowledge;
+    use mrta_common::scenario::{RobotOverride, Scenario};
+    use mrta_common::world::RobotState;
+
+    use super::*;
+    use crate::contract::{Kind, TaskGraph};
+
+    /// SPEC 7.1 and 7.2 in the inputs: u_i over the deciding robot's capacity, each robot row
+    /// over its own robot's max range and capacity, and no row for a task not released yet.
+    #[test]
+    fn mixed_fleet_features_use_each_robots_own_values_and_only_released_tasks() {
+        let mut s: Scenario = mrta_common::preset::Preset::Bigcam.generate(4, 2, 5);
+        s.robots.overrides.push(RobotOverride {
+            robot: 0,
+            speed: None,
+            max_range: Some(2.0),
+            capacity: Some(3),
+        });
+        s.tasks[2].release = s.tasks[2].deadline / 2.0;
+        s.validate().expect("valid");
+        let env = Env::new(&s);
+        let contract = Contract {
+            kind: Kind::Incentive,
+            tasks: Size::Dynamic,
+            robots: Size::Dynamic,
+            task_graph: TaskGraph::Feature,
+            name: String::new(),
+            description: String::new(),
+            trained_on: String::new(),
+            metadata: Vec::new(),
+        };
+        let know = Knowledge::initial(&env);
+        for me in 0..2u32 {
+            let own = RobotState::start(&env, me);
+            let view = View {
+                env: &env,
+                me,
+                t: 0.0,
+                know: &know,
+                own: &own,
+            };
+            let mut ws = Workspace::with_capacity(2, 4);
+            ws.prepare(&view);
+            assert!(ws.own_decision(&view), "robot {me} has a feasible task");
+            let mut f = Features::with_capacity(2, 4);
+            f.select(&contract, &view, &ws);
+            let fed: Vec<u32> = f.task_cols.iter().map(|&c| ws.open[c]).collect();
+            assert_eq!(fed.len(), 3, "task 3 is not released: {fed:?}");
+            assert!(!fed.contains(&3));
+            let capacity = [3.0, 6.0][me as usize];
+            for (row, &i) in f.task_feat.iter().zip(&fed) {
+                assert_eq!(row[3], f64::from(env.task(i).demand) / capacity);
+            }
+            // Both rows start full at the depot: 1 for range and payload, whatever the values.
+            assert_eq!(f.robot_rows.len(), 2);
+            for row in &f.robot_feat {
+                assert_eq!((row[2], row[3]), (1.0, 1.0), "robot {me}: {row:?}");
+            }
         }
     }
 }

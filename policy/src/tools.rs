@@ -78,7 +78,7 @@ pub fn inspect(path: &Path) -> anyhow::Result<String> {
     let robots = size_or(c.robots, 6) as u32;
     let env = Env::new(&Preset::Bigcam.generate(tasks, robots, 0));
     let know = Knowledge::initial(&env);
-    let own = RobotState::start(&env);
+    let own = RobotState::start(&env, 0);
     let view = View {
         env: &env,
         me: 0,

@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use mrta_common::env::Env;
-use mrta_common::files::read_scenario;
+use mrta_common::files::{read_robots_scenario, sha256_hex};
 use mrta_common::robot::RobotBrain;
 use mrta_swarm::keys::Keys;
 use mrta_swarm::net::{self, Net, Role, Seal};
@@ -31,7 +31,7 @@ pub const ABOUT: &str = "One robot of an MRTA-CT swarm run";
 /// Runs one robot until the world says Stop. Errors when a promised message does not come in
 /// time or the world-sim disappears.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let scenario = read_scenario(&args.run.scenario)?;
+    let scenario = read_robots_scenario(&args.run.scenario)?;
     let env = Env::new(&scenario);
     if args.robot >= env.robots {
         bail!(
@@ -67,7 +67,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         spec.instantiate(args.run.seed, args.robot),
     );
     let node = Node::new(env, brain);
-    net::runtime()?.block_on(serve(node, keys, seal, config, timeout))
+    let handshake = Handshake {
+        scenario: sha256_hex(scenario.to_json().as_bytes()),
+        seed: args.run.seed,
+    };
+    net::runtime()?.block_on(serve(node, keys, seal, config, timeout, handshake))
 }
 
 fn exit_on_lifeline(robot: u32) {
@@ -109,6 +113,7 @@ impl Links {
         match to {
             Dest::World => &self.world,
             Dest::Robot(k) => &self.robots[k as usize],
+            Dest::Robots => unreachable!("only the world sends to every robot"),
         }
     }
 }
@@ -143,6 +148,9 @@ fn on_message(
             s.refused += 1;
             warn!("{e}");
         }
+    }
+    if s.node.crashed() {
+        crash(me);
     }
     for o in std::mem::take(&mut s.out) {
         match links.seal.send(&links.session, links.key(o.to), &o.msg) {
@@ -184,6 +192,32 @@ fn on_message(
     }
 }
 
+/// What a robot's `Hello` tells the world besides its policy, for the check before event 0.
+#[derive(Debug, Clone)]
+pub struct Handshake {
+    /// SHA-256 of the robot's scenario (canonical JSON).
+    pub scenario: String,
+    pub seed: u64,
+}
+
+/// This robot fails as its scenario schedules (SPEC 7.3): a real crash, SIGKILL to itself:
+/// no goodbye, no flush, no destructor; the world learns it from its liveliness token.
+// The one unsafe block of the workspace (which denies unsafe code): std has no way to send a
+// signal, and a crash must be a real one.
+#[allow(unsafe_code)]
+fn crash(me: u32) -> ! {
+    warn!(
+        robot = me,
+        "failing as the scenario schedules (SPEC 7.3): SIGKILL to itself"
+    );
+    // SAFETY: kill(2) on this process's own pid with SIGKILL touches no memory; it does not
+    // return.
+    unsafe {
+        libc::kill(libc::getpid(), libc::SIGKILL);
+    }
+    std::process::abort()
+}
+
 /// The robot over zenoh until the world says Stop. The work happens in the subscription's
 /// callback; this task only watches: a robot blocked on a promised message with no progress
 /// for a whole `timeout` fails with what it waits for, and so does the loss of the world-sim.
@@ -193,6 +227,7 @@ pub async fn serve(
     seal: Seal,
     config: zenoh::Config,
     timeout: Duration,
+    handshake: Handshake,
 ) -> anyhow::Result<()> {
     let me = node.id();
     let m = node.brain().know.robots.len() as u32;
@@ -224,26 +259,56 @@ pub async fn serve(
         })
         .await?
     };
+    // Whether the world-sim's token was ever seen: a robot whose world never comes (or left
+    // before this robot joined) gives up after `timeout`.
+    let world_seen = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let _world = net
-        .watch_alive(&keys.world_alive(), move |_, up| {
-            if up {
-                debug!(robot = me, "world-sim is up");
-            } else {
-                let _ = tx.send(Signal::Failed(anyhow::anyhow!(
-                    "robot {me}: the world-sim left the run (its liveliness token disappeared)"
-                )));
+        .watch_alive(&keys.world_alive(), {
+            let world_seen = world_seen.clone();
+            move |_, up| {
+                if up {
+                    world_seen.store(true, std::sync::atomic::Ordering::Relaxed);
+                    debug!(robot = me, "world-sim is up");
+                } else {
+                    let _ = tx.send(Signal::Failed(anyhow::anyhow!(
+                        "robot {me}: the world-sim left the run (its liveliness token disappeared)"
+                    )));
+                }
             }
         })
         .await?;
     // Subscribed: the token says when this robot leaves, the sealed Hello that it is ready
     // (a token carries no tag, so anyone could declare one).
     let _token = net.declare_alive(&keys.robot_alive(me)).await?;
-    links
-        .seal
-        .send(&net.session, &links.world, &Msg::Hello { robot: me })?;
+    let hello = Msg::Hello {
+        robot: me,
+        policy: shared
+            .lock()
+            .map(|s| s.node.brain().policy_name().to_string())
+            .unwrap_or_default(),
+        scenario: handshake.scenario.clone(),
+        seed: handshake.seed,
+    };
+    links.seal.send(&net.session, &links.world, &hello)?;
     let mut seen = u64::MAX;
+    // Through intermediate routers the world's subscription may reach this robot's router
+    // after the first Hello: say it again until the world's first message comes.
+    let mut again = tokio::time::interval(Duration::from_millis(500));
+    again.tick().await;
+    // The watchdog's own clock (a sleep made anew at each turn of the loop would never end
+    // while the Hello ticks).
+    let mut watchdog = tokio::time::interval(timeout);
+    watchdog.tick().await;
     let result = loop {
         tokio::select! {
+            _ = again.tick() => {
+                let quiet = shared.lock().is_ok_and(|s| s.accepted == 0 && !s.over);
+                if quiet {
+                    if let Err(e) = links.seal.send(&net.session, &links.world, &hello) {
+                        debug!(robot = me, "{e:#}");
+                    }
+                }
+            }
             signal = rx.recv() => match signal {
                 Some(Signal::Stopped(error)) => {
                     if let Some(e) = error {
@@ -254,7 +319,14 @@ pub async fn serve(
                 Some(Signal::Failed(e)) => break Err(e),
                 None => break Err(anyhow::anyhow!("robot {me}: the zenoh session closed")),
             },
-            () = tokio::time::sleep(timeout) => {
+            _ = watchdog.tick() => {
+                // The world-sim's router (or this host's) gone: no token loss may ever come.
+                if net.session.info().routers_zid().await.next().is_none() {
+                    break Err(anyhow::anyhow!(
+                        "robot {me}: connected to no zenoh router (the world-sim's, or this \
+                         host's, is gone)"
+                    ));
+                }
                 let Ok(s) = shared.lock() else {
                     break Err(anyhow::anyhow!("robot {me}: a callback panicked"));
                 };
@@ -262,6 +334,12 @@ pub async fn serve(
                     if s.accepted == seen {
                         break Err(anyhow::anyhow!("robot {me}: no {what} within {timeout:?}"));
                     }
+                }
+                if !world_seen.load(std::sync::atomic::Ordering::Relaxed) {
+                    break Err(anyhow::anyhow!(
+                        "robot {me}: no world-sim of this run within {timeout:?} (its liveliness \
+                         token never appeared)"
+                    ));
                 }
                 seen = s.accepted;
             }

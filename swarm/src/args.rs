@@ -163,6 +163,10 @@ pub struct WorldArgs {
     /// Write status lines for the launcher on standard output (`crate::status`).
     #[arg(long, hide = true)]
     pub status: bool,
+    /// Failure drill for tests: hold event EVENT's messages, say `held` on the status lines,
+    /// and go on once some robot's token has gone (a kill at an exact point of the protocol).
+    #[arg(long, hide = true, value_name = "EVENT")]
+    pub drill_hold: Option<u64>,
 }
 
 impl WorldArgs {
@@ -178,6 +182,9 @@ impl WorldArgs {
         }
         if let Some(p) = &self.stats {
             out.extend(["--stats".to_string(), p.display().to_string()]);
+        }
+        if let Some(e) = self.drill_hold {
+            out.extend(["--drill-hold".to_string(), e.to_string()]);
         }
         if self.status {
             out.push("--status".to_string());
@@ -275,6 +282,7 @@ mod tests {
                 connect: vec!["tcp/127.0.0.1:1".to_string()],
                 listen: vec!["tcp/127.0.0.1:2".to_string(), "tcp/127.0.0.1:3".to_string()],
                 zenoh_config: Some(PathBuf::from("z.json5")),
+                lease: Some(1.5),
             },
         }
     }
@@ -294,6 +302,7 @@ mod tests {
             out: Some(PathBuf::from("r.json")),
             stats: None,
             status: true,
+            drill_hold: Some(7),
         };
         match parse("world", w.to_args()) {
             Both::World(back) => assert_eq!(back, w),

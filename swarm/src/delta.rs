@@ -159,6 +159,8 @@ pub struct History {
     now: Knowledge,
     robots: Vec<Vec<(u64, RobotRecord)>>,
     tasks: Vec<Vec<(u64, TaskRecord)>>,
+    /// Per task released after t = 0 (SPEC 7.2), the first snapshot that knew of it.
+    released_at: Vec<Option<u64>>,
     snapshots: std::collections::BTreeSet<u64>,
 }
 
@@ -169,6 +171,7 @@ impl History {
             now: know.clone(),
             robots: vec![Vec::new(); know.robots.len()],
             tasks: vec![Vec::new(); know.tasks.len()],
+            released_at: vec![None; know.tasks.len()],
             snapshots: Default::default(),
         }
     }
@@ -199,6 +202,18 @@ impl History {
             if held.stamp != new.stamp {
                 past.push((event, *held));
                 *held = *new;
+            }
+        }
+        for ((held, &new), at) in self
+            .now
+            .released
+            .iter_mut()
+            .zip(&know.released)
+            .zip(&mut self.released_at)
+        {
+            if new && !*held {
+                *held = true;
+                *at = Some(event);
             }
         }
         self.snapshots.insert(event);
@@ -244,6 +259,9 @@ impl History {
                 .collect(),
             tasks: (self.now.tasks.iter().zip(&self.tasks))
                 .map(|(now, past)| *Self::at(past, now, event))
+                .collect(),
+            released: (self.now.released.iter().zip(&self.released_at))
+                .map(|(&now, at)| now && at.is_none_or(|at| at <= event))
                 .collect(),
         })
     }

@@ -32,7 +32,15 @@ pub struct ZenohArgs {
     /// applies unless the file sets one; --connect and --listen are added on top.
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
+    /// Seconds without a word from a peer after which zenoh closes the link to it (its lease;
+    /// keep-alives go four times per lease): how long a hung or stopped robot takes to be
+    /// declared failed [default: 2; replaces the file's value].
+    #[arg(long, value_name = "SECONDS")]
+    pub lease: Option<f64>,
 }
+
+/// The lease when `--lease` is not given, seconds.
+pub const DEFAULT_LEASE: f64 = 2.0;
 
 /// Room for zenoh's framing of one message (key expression, headers, fragment headers) on
 /// top of the run's message limit, in the receivers' `max_message_size`.
@@ -107,6 +115,21 @@ impl ZenohArgs {
             }
             _ => (self.connect.clone(), self.listen.clone()),
         };
+        let lease = self.lease.unwrap_or(DEFAULT_LEASE);
+        if !(lease.is_finite() && (0.1..=3600.0).contains(&lease)) {
+            bail!("--lease {lease}: must be a number of seconds from 0.1 to 3600");
+        }
+        config
+            .insert_json5(
+                "transport/link/tx/lease",
+                &((lease * 1000.0).round() as u64).to_string(),
+            )
+            .map_err(z)
+            .context("--lease")?;
+        config
+            .insert_json5("transport/link/tx/keep_alive", "4")
+            .map_err(z)
+            .context("--lease")?;
         // zenoh's own framing (key expression, headers) comes on top of our bytes.
         config
             .insert_json5(
@@ -141,6 +164,9 @@ impl ZenohArgs {
         }
         if let Some(p) = &self.zenoh_config {
             out.extend(["--zenoh-config".to_string(), p.display().to_string()]);
+        }
+        if let Some(l) = self.lease {
+            out.extend(["--lease".to_string(), l.to_string()]);
         }
         out
     }

@@ -18,8 +18,10 @@
 //! what every robot in range knew after all events before e.
 
 use mrta_common::env::{Env, Target};
+use mrta_common::geom::Point;
 use mrta_common::measure::timed;
 use mrta_common::robot::RobotBrain;
+use mrta_common::scenario::TaskSpec;
 use mrta_common::world::Event;
 
 use crate::delta::{Delta, History};
@@ -30,6 +32,8 @@ use crate::wire::{Msg, NodeStats};
 pub enum Dest {
     World,
     Robot(u32),
+    /// Every robot (one put on the key that matches every robot's own: the world's `Release`).
+    Robots,
 }
 
 /// A message to send.
@@ -45,6 +49,17 @@ struct Own {
     event: Event,
     /// Holders called, ascending, each with its reply once it came.
     replies: Vec<(u32, Option<Delta>)>,
+    /// What the world served for holders that failed (checked).
+    rescued: Delta,
+}
+
+/// An `Event` message, checked, not begun yet.
+#[derive(Debug)]
+struct Start {
+    event: Event,
+    from: Vec<u32>,
+    keep: u64,
+    rescued: Delta,
 }
 
 /// A message this robot refuses (it is logged and dropped; the robot carries on).
@@ -66,6 +81,15 @@ pub struct Node {
     early: Vec<(u64, u32, Delta)>,
     /// The last event index the world sent (events come in increasing order).
     last_index: Option<u64>,
+    /// Release announcements taken (SPEC 7.2).
+    released: u32,
+    /// Failure announcements taken (SPEC 7.3).
+    failed: u32,
+    /// Set when the world announced this robot's own failure: it must crash at once.
+    crashed: bool,
+    /// This robot's event, when it came before some release or failure announcement it
+    /// counts; started once they are all in.
+    held: Option<Start>,
     stop: Option<Option<String>>,
     pub stats: NodeStats,
 }
@@ -90,6 +114,10 @@ impl Node {
             own: None,
             early: Vec::new(),
             last_index: None,
+            released: 0,
+            failed: 0,
+            crashed: false,
+            held: None,
             stop: None,
             stats: NodeStats::default(),
         }
@@ -97,6 +125,12 @@ impl Node {
 
     pub fn id(&self) -> u32 {
         self.brain.id
+    }
+
+    /// Whether the world announced this robot's own failure (SPEC 7.3): the process must crash
+    /// at once, without a goodbye; the node takes no message any more.
+    pub fn crashed(&self) -> bool {
+        self.crashed
     }
 
     pub fn brain(&self) -> &RobotBrain {
@@ -132,8 +166,25 @@ impl Node {
     /// changes nothing.
     pub fn handle(&mut self, msg: Msg, out: &mut Vec<Out>) -> Result<(), Refused> {
         let kind = msg.kind();
+        if self.crashed {
+            return Err(self.refuse(kind, "this robot has failed"));
+        }
         match msg {
-            Msg::Event { event, from, keep } => self.event(kind, event, from, keep, out)?,
+            Msg::Event {
+                event,
+                from,
+                keep,
+                rescued,
+            } => self.event(
+                kind,
+                Start {
+                    event,
+                    from,
+                    keep,
+                    rescued,
+                },
+                out,
+            )?,
             Msg::Call {
                 index,
                 robot,
@@ -155,31 +206,81 @@ impl Node {
                 });
             }
             Msg::Reply { index, from, delta } => {
-                self.check_peer(kind, from)?;
-                delta
-                    .check(&self.brain.know)
-                    .map_err(|e| self.refuse(kind, e.to_string()))?;
-                match &self.own {
-                    Some(own) if own.event.index == index => self.reply(kind, from, delta, out)?,
-                    _ if self.last_index.is_none_or(|last| index > last) => {
-                        // Its event is still on the way: the call took a shorter path.
-                        if self.early.iter().any(|(e, f, _)| (*e, *f) == (index, from)) {
-                            return Err(
-                                self.refuse(kind, format!("a second reply from robot {from}"))
-                            );
-                        }
-                        if self.early.len() >= self.env.robots as usize {
-                            return Err(self.refuse(kind, "too many replies before their event"));
-                        }
-                        self.early.push((index, from, delta));
-                    }
-                    _ => return Err(self.refuse(kind, format!("event {index} is over"))),
-                }
+                self.incoming(kind, index, from, delta, false, out)?
+            }
+            Msg::Rescue { index, from, delta } => {
+                self.incoming(kind, index, from, delta, true, out)?
+            }
+            Msg::Release {
+                task,
+                time,
+                x,
+                y,
+                demand,
+                deadline,
+            } => {
+                let spec = TaskSpec {
+                    x,
+                    y,
+                    demand,
+                    deadline,
+                    release: time,
+                };
+                self.release(kind, task, &spec, out)?
+            }
+            Msg::Fail { robot, time, x, y } => {
+                self.fail(kind, robot, time, Point::new(x, y), out)?
             }
             Msg::Stop { error } => self.stop = Some(error),
             Msg::Choice { .. } | Msg::Bye { .. } | Msg::Hello { .. } => {
                 return Err(self.refuse(kind, "it is for the world"));
             }
+        }
+        Ok(())
+    }
+
+    /// A reply for an event of this robot: from the holder (`Reply`), or the world's answer for
+    /// a holder that failed (`Rescue`; one that finds the holder's own reply taken changes
+    /// nothing).
+    fn incoming(
+        &mut self,
+        kind: &'static str,
+        index: u64,
+        from: u32,
+        delta: Delta,
+        rescue: bool,
+        out: &mut Vec<Out>,
+    ) -> Result<(), Refused> {
+        self.check_peer(kind, from)?;
+        delta
+            .check(&self.brain.know)
+            .map_err(|e| self.refuse(kind, e.to_string()))?;
+        if rescue {
+            // The holder's own reply may have come first, and the event may even be over.
+            let taken = match &self.own {
+                Some(own) if own.event.index == index => {
+                    own.replies.iter().any(|(h, d)| *h == from && d.is_some())
+                }
+                _ if self.last_index.is_some_and(|last| index <= last) => true,
+                _ => self.early.iter().any(|(e, f, _)| (*e, *f) == (index, from)),
+            };
+            if taken {
+                return Ok(());
+            }
+        }
+        match &self.own {
+            Some(own) if own.event.index == index => self.reply(kind, from, delta, out)?,
+            _ if self.last_index.is_none_or(|last| index > last) => {
+                // Its event is still on the way: the call took a shorter path.
+                if self.early.iter().any(|(e, f, _)| (*e, *f) == (index, from)) {
+                    return Err(self.refuse(kind, format!("a second reply from robot {from}")));
+                }
+                if self.early.len() >= self.env.robots as usize {
+                    return Err(self.refuse(kind, "too many replies before their event"));
+                }
+                self.early.push((index, from, delta));
+            }
+            _ => return Err(self.refuse(kind, format!("event {index} is over"))),
         }
         Ok(())
     }
@@ -217,20 +318,117 @@ impl Node {
         Ok(())
     }
 
+    /// The world's announcement of a task's release (SPEC 7.2): the task's first record. A
+    /// task the scenario does not release at that time, or one released already, is refused.
+    fn release(
+        &mut self,
+        kind: &'static str,
+        task: u32,
+        spec: &TaskSpec,
+        out: &mut Vec<Out>,
+    ) -> Result<(), Refused> {
+        if let Err(e) = self.env.announce(task, spec) {
+            return Err(self.refuse(kind, e.to_string()));
+        }
+        if !self.brain.release(&self.env, task) {
+            return Err(self.refuse(kind, format!("task {task} is released already")));
+        }
+        self.released += 1;
+        self.resume(out);
+        Ok(())
+    }
+
+    /// The world's announcement of a robot's failure (SPEC 7.3): its record becomes the
+    /// failure record here; this robot's own failure means it crashes.
+    fn fail(
+        &mut self,
+        kind: &'static str,
+        robot: u32,
+        time: f64,
+        at: Point,
+        out: &mut Vec<Out>,
+    ) -> Result<(), Refused> {
+        if robot == self.brain.id {
+            self.crashed = true;
+            return Ok(());
+        }
+        self.check_peer(kind, robot)?;
+        // A failure record (stamp event +inf) is written only by an announcement.
+        if self.brain.know.robots[robot as usize].stamp.event == i64::MAX {
+            return Err(self.refuse(kind, format!("robot {robot} has failed already")));
+        }
+        if !(time.is_finite() && time >= 0.0 && at.x.is_finite() && at.y.is_finite()) {
+            return Err(self.refuse(kind, format!("a failure at t = {time} at {at:?}")));
+        }
+        self.brain.know.fail(robot, at, time);
+        self.failed += 1;
+        self.resume(out);
+        Ok(())
+    }
+
+    /// Starts the held event once every announcement it counts is in.
+    fn resume(&mut self, out: &mut Vec<Out>) {
+        let ready = self
+            .held
+            .as_ref()
+            .is_some_and(|h| h.event.released == self.released && h.event.failed == self.failed);
+        if ready {
+            if let Some(start) = self.held.take() {
+                self.start(start, out);
+            }
+        }
+    }
+
     /// This robot's decision event: begin it, then wait for the replies, or decide at once.
+    /// An event that counts releases this robot was not told of yet waits for them.
     fn event(
         &mut self,
         kind: &'static str,
-        event: Event,
-        from: Vec<u32>,
-        keep: u64,
+        start: Start,
         out: &mut Vec<Out>,
     ) -> Result<(), Refused> {
+        let Start {
+            event,
+            ref from,
+            keep,
+            ref rescued,
+        } = start;
         if event.robot != self.brain.id {
             return Err(self.refuse(kind, format!("it is robot {}'s", event.robot)));
         }
         if let Some(own) = &self.own {
             return Err(self.refuse(kind, format!("event {} is under way", own.event.index)));
+        }
+        if let Some(held) = &self.held {
+            return Err(self.refuse(kind, format!("event {} is waiting", held.event.index)));
+        }
+        if event.failed < self.failed || event.failed >= self.env.robots {
+            return Err(self.refuse(
+                kind,
+                format!(
+                    "it counts {} failures, {} were announced, of {} robots",
+                    event.failed, self.failed, self.env.robots
+                ),
+            ));
+        }
+        if event.released < self.released {
+            return Err(self.refuse(
+                kind,
+                format!(
+                    "it counts {} releases, {} were announced",
+                    event.released, self.released
+                ),
+            ));
+        }
+        if event.released as usize > self.env.releases.len() {
+            return Err(self.refuse(
+                kind,
+                format!(
+                    "it counts {} releases, the scenario has {}",
+                    event.released,
+                    self.env.releases.len()
+                ),
+            ));
         }
         if self.last_index.is_some_and(|last| event.index <= last) {
             return Err(self.refuse(
@@ -244,9 +442,13 @@ impl Node {
         if !from.windows(2).all(|w| w[0] < w[1]) {
             return Err(self.refuse(kind, "holders are not ascending"));
         }
-        for &h in &from {
+        for &h in from {
             self.check_peer(kind, h)?;
         }
+        rescued
+            .check(&self.brain.know)
+            .and_then(|()| rescued.check_stamps(&self.brain.know, event.index, event.time))
+            .map_err(|e| self.refuse(kind, format!("rescued records: {e}")))?;
         if keep > event.index {
             return Err(self.refuse(kind, format!("keep {keep} is after this event")));
         }
@@ -259,6 +461,23 @@ impl Node {
                 ));
             }
         }
+        if event.released > self.released || event.failed > self.failed {
+            self.held = Some(start);
+        } else {
+            self.start(start, out);
+        }
+        Ok(())
+    }
+
+    /// Begins this robot's event (checked, every release and failure it counts taken).
+    fn start(&mut self, start: Start, out: &mut Vec<Out>) {
+        let Start {
+            event,
+            from,
+            keep,
+            rescued,
+        } = start;
+        let kind = "Event";
         self.last_index = Some(event.index);
         self.history.forget_before(keep);
         self.brain.begin(&self.env, &event);
@@ -266,6 +485,7 @@ impl Node {
         self.own = Some(Own {
             event,
             replies: from.into_iter().map(|h| (h, None)).collect(),
+            rescued,
         });
         // Replies that came first: this event's are taken, earlier ones were strays.
         let early = std::mem::take(&mut self.early);
@@ -280,7 +500,6 @@ impl Node {
         if self.own.as_ref().is_some_and(|o| o.replies.is_empty()) {
             self.decide(out);
         }
-        Ok(())
     }
 
     /// Merges the replies, decides, keeps the snapshot, sends the choice.
@@ -294,8 +513,11 @@ impl Node {
                 let _ = d.merge_into(&mut self.brain.know);
             }
         }
+        let _ = own.rescued.merge_into(&mut self.brain.know);
         let event = own.event;
+        let before = self.brain.policy_fallbacks();
         let (action, seconds) = timed(|| self.brain.decide(&self.env, &event));
+        let fallback = self.brain.policy_fallbacks() > before;
         self.stats.decisions += 1;
         self.history.record(event.index, &self.brain.know);
         out.push(Out {
@@ -305,12 +527,23 @@ impl Node {
                 robot: self.brain.id,
                 action,
                 seconds,
+                fallback,
             },
         });
     }
 
     /// What this robot is blocked on, if it has work it cannot do yet.
     pub fn waiting_for(&self) -> Option<String> {
+        if let Some(held) = &self.held {
+            return Some(format!(
+                "release announcements for event {} ({} of {}), failure announcements ({} of {})",
+                held.event.index,
+                self.released,
+                held.event.released,
+                self.failed,
+                held.event.failed
+            ));
+        }
         let own = self.own.as_ref()?;
         let missing: Vec<String> = own
             .replies
@@ -347,6 +580,9 @@ mod tests {
             robot,
             task_arrival: None,
             wait_until: None,
+            released: 0,
+            release_pending: false,
+            failed: 0,
         }
     }
 
@@ -355,6 +591,7 @@ mod tests {
             event: event(index, robot),
             from,
             keep: 0,
+            rescued: Delta::default(),
         }
     }
 
@@ -437,6 +674,134 @@ mod tests {
         }
     }
 
+    /// SPEC 7.2: an event that counts a release this robot was not told of waits for the
+    /// world's announcement; announcements that do not fit the scenario are refused.
+    #[test]
+    fn an_event_waits_for_the_release_announcements_it_counts() {
+        let mut s = Preset::Bigcam.generate(5, 3, 1);
+        s.tasks[1].release = 10.0;
+        s.validate().expect("valid");
+        // The robot runs on the robots' copy: task 2's facts come only with its announcement.
+        let env = Env::new(&s.robots_copy());
+        assert_eq!(env.withheld, [2]);
+        assert!(env.task(2).pos.x.is_nan());
+        let brain = RobotBrain::new(&env, 1, BuiltinPolicy::Expert.instantiate(1, 1));
+        let mut n = Node::new(env, brain);
+        let mut out = Vec::new();
+        let t = s.tasks[1].clone();
+        let release = |task, time| Msg::Release {
+            task,
+            time,
+            x: t.x,
+            y: t.y,
+            demand: t.demand,
+            deadline: t.deadline,
+        };
+        let mut ev = event(0, 1);
+        ev.time = 12.0;
+        ev.released = 1;
+        let msg = Msg::Event {
+            event: ev,
+            from: vec![],
+            keep: 0,
+            rescued: Delta::default(),
+        };
+        n.handle(msg.clone(), &mut out).expect("held");
+        assert!(out.is_empty(), "waits for the announcement");
+        let waiting = n.waiting_for().expect("blocked");
+        assert!(
+            waiting.contains("release announcements for event 0 (0 of 1)"),
+            "{waiting}"
+        );
+        assert!(n.handle(msg, &mut out).is_err(), "one event at a time");
+        assert!(!n.brain().know.released[1]);
+        assert!(
+            n.handle(release(3, 10.0), &mut out).is_err(),
+            "task 3 has no release"
+        );
+        assert!(n.handle(release(9, 10.0), &mut out).is_err(), "no task 9");
+        assert!(n.handle(release(0, 10.0), &mut out).is_err(), "no task 0");
+        let late = Msg::Release {
+            task: 2,
+            time: t.deadline + 1.0,
+            x: t.x,
+            y: t.y,
+            demand: t.demand,
+            deadline: t.deadline,
+        };
+        assert!(
+            n.handle(late, &mut out).is_err(),
+            "released after its deadline"
+        );
+        let empty = Msg::Release {
+            task: 2,
+            time: 10.0,
+            x: t.x,
+            y: t.y,
+            demand: 0,
+            deadline: t.deadline,
+        };
+        assert!(n.handle(empty, &mut out).is_err(), "demand 0");
+        assert!(out.is_empty());
+        assert!(!n.brain().know.released[1]);
+        n.handle(release(2, 10.0), &mut out)
+            .expect("the announcement");
+        assert!(n.brain().know.released[1]);
+        assert_eq!(
+            n.env.task(2).pos,
+            t.pos(),
+            "the facts are the announcement's"
+        );
+        assert_eq!(n.brain().know.tasks[1].remaining, t.demand);
+        assert_eq!(n.brain().know.tasks[1].stamp.time, 10.0);
+        assert!(
+            matches!(
+                out.as_slice(),
+                [Out {
+                    to: Dest::World,
+                    msg: Msg::Choice { index: 0, .. }
+                }]
+            ),
+            "then it decides: {out:?}"
+        );
+        assert!(n.handle(release(2, 10.0), &mut out).is_err(), "a replay");
+        let mut stale = event(1, 1);
+        stale.released = 0;
+        let stale = Msg::Event {
+            event: stale,
+            from: vec![],
+            keep: 0,
+            rescued: Delta::default(),
+        };
+        assert!(
+            n.handle(stale, &mut out).is_err(),
+            "counts fewer than announced"
+        );
+        let mut over = event(1, 1);
+        over.released = 2;
+        let over = Msg::Event {
+            event: over,
+            from: vec![],
+            keep: 0,
+            rescued: Delta::default(),
+        };
+        assert!(
+            n.handle(over, &mut out).is_err(),
+            "more than the scenario has"
+        );
+
+        // A robot-node given the full scenario checks the announcement against it.
+        let env = Env::new(&s);
+        let brain = RobotBrain::new(&env, 1, BuiltinPolicy::Expert.instantiate(1, 1));
+        let mut n = Node::new(env, brain);
+        let e = n
+            .handle(release(2, 10.5), &mut out)
+            .expect_err("not at that time");
+        assert!(e.why.contains("release 10"), "{e}");
+        n.handle(release(2, 10.0), &mut out)
+            .expect("as the file says");
+    }
+
     #[test]
     fn messages_that_do_not_fit_are_refused_and_change_nothing() {
         let mut n = node(1);
@@ -480,6 +845,7 @@ mod tests {
             event: arrival,
             from: vec![],
             keep: 0,
+            rescued: Delta::default(),
         };
         assert!(
             n.handle(arrival, &mut out).is_err(),
@@ -534,6 +900,7 @@ mod tests {
             robot: 1,
             action: Action::Depot,
             seconds: 0.0,
+            fallback: false,
         };
         assert!(
             n.handle(stray, &mut out).is_err(),

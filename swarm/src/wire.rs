@@ -20,7 +20,7 @@ use mrta_common::knowledge::{RobotRecord, Stamp, TaskRecord};
 use mrta_common::world::{Action, Event};
 
 /// The version this build speaks; first in every message.
-pub const WIRE_VERSION: u16 = 7;
+pub const WIRE_VERSION: u16 = 9;
 
 /// Bytes of the tag after the version.
 pub const TAG_LEN: usize = 32;
@@ -101,7 +101,7 @@ impl Auth {
             Ok(m) => m,
             Err(e) => unreachable!("HMAC takes any key length: {e}"),
         };
-        mac.update(b"mrta-swarm wire 7\0");
+        mac.update(b"mrta-swarm wire 9\0");
         mac.update(&(self.run_id.len() as u64).to_le_bytes());
         mac.update(self.run_id.as_bytes());
         let who = match sender {
@@ -144,10 +144,13 @@ pub enum Msg {
     /// hold knowledge of robots in your comm range (yours included) that you lack; each is
     /// called and sends you a `Reply`: merge them all before you decide. `keep`: you will not
     /// be asked for a snapshot of an event before it, so you may forget what only those needed.
+    /// `rescued`: the records that holders which failed (SPEC 7.3) would have sent, served by
+    /// the world from its own truth (docs/swarm.md, "Robot failures"); merge them too.
     Event {
         event: Event,
         from: Vec<u32>,
         keep: u64,
+        rescued: Delta,
     },
     /// World to a holder: robot `robot` decides at event `index`; send it the records of your
     /// knowledge as it was right after your decision of event `snapshot` that are stamped in
@@ -161,12 +164,15 @@ pub enum Msg {
     /// A called holder to the deciding robot: the records it lacks.
     Reply { index: u64, from: u32, delta: Delta },
     /// The deciding robot to the world. `seconds`: the wall time the decision took (a
-    /// measurement, never part of the decision log).
+    /// measurement, never part of the decision log); `fallback`: whether the policy's output
+    /// was unusable and the expert rule decided (counted by the world, so a robot that fails
+    /// later takes nothing of the result with it).
     Choice {
         index: u64,
         robot: u32,
         action: Action,
         seconds: f64,
+        fallback: bool,
     },
     /// World to every robot: the run is over; `error` says why when it failed.
     Stop { error: Option<String> },
@@ -181,7 +187,42 @@ pub enum Msg {
     },
     /// A robot to the world once it is subscribed: it is ready. (Its liveliness token says
     /// when it leaves; a token carries no tag, so readiness is this message's.)
-    Hello { robot: u32 },
+    /// `policy`: the name of the policy it runs (the result file names it, also for a robot
+    /// that fails before its `Bye`). `scenario`: the SHA-256 of its scenario's canonical JSON
+    /// (the run's, or its robots' copy), and `seed`: the run seed it was given; the world
+    /// refuses to start a run whose robots disagree with it, naming the robot and what differs.
+    Hello {
+        robot: u32,
+        policy: String,
+        scenario: String,
+        seed: u64,
+    },
+    /// World to every robot: task `task` is released at `time` (SPEC 7.2), at (x, y), with
+    /// its demand and deadline; until now it existed for no robot (a robot-node runs on the
+    /// robots' copy of the scenario, which withholds it). Every `Event` counts the releases
+    /// before it, so a robot whose event comes first waits for this.
+    Release {
+        task: u32,
+        time: f64,
+        x: f64,
+        y: f64,
+        demand: u32,
+        deadline: f64,
+    },
+    /// World to every robot: robot `robot` failed at `time`, stopped at (x, y) (SPEC 7.3). Every
+    /// other robot replaces its record of it by the failure record; the robot itself, if it
+    /// is still running (a failure the scenario schedules), crashes at once, without a `Bye`.
+    /// Every `Event` counts the failures before it.
+    Fail {
+        robot: u32,
+        time: f64,
+        x: f64,
+        y: f64,
+    },
+    /// World to the deciding robot: holder `from`, called for event `index`, was lost before
+    /// its reply could be counted on; `delta` is what it would have sent (SPEC 7.3: the world
+    /// answers for a failed holder). Taken as `from`'s reply, unless that came already.
+    Rescue { index: u64, from: u32, delta: Delta },
 }
 
 impl Msg {
@@ -195,16 +236,24 @@ impl Msg {
             Msg::Stop { .. } => "Stop",
             Msg::Bye { .. } => "Bye",
             Msg::Hello { .. } => "Hello",
+            Msg::Release { .. } => "Release",
+            Msg::Fail { .. } => "Fail",
+            Msg::Rescue { .. } => "Rescue",
         }
     }
 
-    /// Who the message says sent it: the world for Event, Call and Stop; the robot it names
-    /// for the others.
+    /// Who the message says sent it: the world for Event, Call, Stop, Release and Fail; the robot it
+    /// names for the others.
     pub fn sender(&self) -> Sender {
         match self {
-            Msg::Event { .. } | Msg::Call { .. } | Msg::Stop { .. } => Sender::World,
+            Msg::Event { .. }
+            | Msg::Call { .. }
+            | Msg::Stop { .. }
+            | Msg::Release { .. }
+            | Msg::Fail { .. }
+            | Msg::Rescue { .. } => Sender::World,
             Msg::Reply { from, .. } => Sender::Robot(*from),
-            Msg::Choice { robot, .. } | Msg::Bye { robot, .. } | Msg::Hello { robot } => {
+            Msg::Choice { robot, .. } | Msg::Bye { robot, .. } | Msg::Hello { robot, .. } => {
                 Sender::Robot(*robot)
             }
         }
@@ -370,9 +419,13 @@ mod tests {
                         remaining: 0,
                     }),
                     wait_until: None,
+                    released: 3,
+                    release_pending: true,
+                    failed: 2,
                 },
                 from: vec![0, 5],
                 keep: 250,
+                rescued: Delta::default(),
             },
             Msg::Reply {
                 index: 1,
@@ -406,12 +459,14 @@ mod tests {
                 robot: 1,
                 action: Action::Wait { until: 3.0 },
                 seconds: 0.5,
+                fallback: false,
             },
             Msg::Choice {
                 index: 10,
                 robot: 1,
                 action: Action::Task(17),
                 seconds: 0.0,
+                fallback: true,
             },
             Msg::Stop {
                 error: Some("x".into()),
@@ -429,7 +484,31 @@ mod tests {
                     largest: 1000,
                 },
             },
-            Msg::Hello { robot: 5 },
+            Msg::Hello {
+                robot: 5,
+                policy: "expert".into(),
+                scenario: "ab".into(),
+                seed: 300,
+            },
+            Msg::Release {
+                task: 5,
+                time: 2.5,
+                x: 0.5,
+                y: -1.0,
+                demand: 3,
+                deadline: 300.0,
+            },
+            Msg::Fail {
+                robot: 3,
+                time: 20.0,
+                x: 0.25,
+                y: 0.5,
+            },
+            Msg::Rescue {
+                index: 4,
+                from: 2,
+                delta: Delta::default(),
+            },
         ]
     }
 
@@ -447,7 +526,7 @@ mod tests {
         // The body after the version and the tag.
         let hex = |m: &Msg| -> String {
             let bytes = enc(m);
-            assert_eq!(&bytes[..2], &[7, 0], "version 7, little endian");
+            assert_eq!(&bytes[..2], &[9, 0], "version 9, little endian");
             bytes[HEADER_LEN..]
                 .iter()
                 .map(|b| format!("{b:02x}"))
@@ -458,8 +537,13 @@ mod tests {
         // [(0, 4), (300 = ac 02, 301 = ad 02)].
         assert_eq!(hex(&s[0]), "01070305020004ac02ad02");
         // Variant 0 (Event): index 300 (varint ac 02), time 1.0, robot 2, Some(task 4,
-        // delivered 2, remaining 0), wait_until None, from [0, 5], keep 250 (fa 01).
-        assert_eq!(hex(&s[1]), "00ac02000000000000f03f020104020000020005fa01");
+        // delivered 2, remaining 0), wait_until None, 3 releases before it, one pending
+        // (version 8), 2 failures before it (version 9), from [0, 5], keep 250 (fa 01), no
+        // records rescued (two empty lists, version 9).
+        assert_eq!(
+            hex(&s[1]),
+            "00ac02000000000000f03f020104020000030102020005fa010000"
+        );
         // Variant 2 (Reply): index 1, from 1, one robot record (robot 0: Some(Task(2)),
         // departure 0, arrival 2, dest (0.5, -1), range 4, payload 6, not retired, stamp
         // (0, -1) with -1 zigzagged to 01), one task record (task 9: 3 left at 0.25, (0.25, 2)).
@@ -471,10 +555,10 @@ mod tests {
                 "000000000000d03f04",
             )
         );
-        // Variant 3 (Choice): index 9, robot 1, Wait (variant 2) until 3.0, 0.5 s; then Task
-        // 17, 0 s.
-        assert_eq!(hex(&s[3]), "030901020000000000000840000000000000e03f");
-        assert_eq!(hex(&s[4]), "030a0100110000000000000000");
+        // Variant 3 (Choice): index 9, robot 1, Wait (variant 2) until 3.0, 0.5 s, no fallback;
+        // then Task 17, 0 s, a fallback (version 9).
+        assert_eq!(hex(&s[3]), "030901020000000000000840000000000000e03f00");
+        assert_eq!(hex(&s[4]), "030a010011000000000000000001");
         // Variant 4 (Stop): Some("x").
         assert_eq!(hex(&s[5]), "04010178");
         // Variant 5 (Bye): robot 4, policy "expert" (length 6, then UTF-8), fallbacks 2, stats
@@ -483,9 +567,22 @@ mod tests {
             hex(&s[6]),
             concat!("0504", "06657870657274", "02", "010203ac0207e807")
         );
-        // Variant 6 (Hello): robot 5.
-        assert_eq!(hex(&s[7]), "0605");
-        // The tag of the Call: HMAC-SHA256 with key 00..1f over b"mrta-swarm wire 7\0", the run
+        // Variant 6 (Hello): robot 5, policy "expert", scenario "ab", seed 300 (version 9).
+        assert_eq!(hex(&s[7]), "060506657870657274026162ac02");
+        // Variant 7 (Release, version 8): task 5 at 2.5 s, at (0.5, -1), demand 3, deadline
+        // 300 s (f64 little endian: struct.pack('<d', v) in Python).
+        assert_eq!(
+            hex(&s[8]),
+            "07050000000000000440000000000000e03f000000000000f0bf030000000000c07240"
+        );
+        // Variant 8 (Fail, version 9): robot 3 at 20 s, stopped at (0.25, 0.5).
+        assert_eq!(
+            hex(&s[9]),
+            "08030000000000003440000000000000d03f000000000000e03f"
+        );
+        // Variant 9 (Rescue, version 9): event 4, for holder 2, an empty delta.
+        assert_eq!(hex(&s[10]), "0904020000");
+        // The tag of the Call: HMAC-SHA256 with key 00..1f over b"mrta-swarm wire 9\0", the run
         // id's length as u64 LE and its bytes ("golden"), the sender (world: u64::MAX) and the
         // body; computed with Python's hmac module.
         let tag: String = enc(&s[0])[2..HEADER_LEN]
@@ -494,7 +591,7 @@ mod tests {
             .collect();
         assert_eq!(
             tag,
-            "cbc19baf5bfd485be7eb01d25e204bff0b40f69d7fba432c9863e1c38076f1b7"
+            "2431698336446c59dc81542c99228cd568c27560d294d95775c81428828e2cff"
         );
     }
 
@@ -575,6 +672,7 @@ mod tests {
             robot,
             action: Action::Retire,
             seconds: 0.25,
+            fallback: false,
         };
         let mut forged = enc(&choice(2));
         let body1 = enc(&choice(1));
@@ -690,10 +788,19 @@ mod tests {
                 at in any::<prop::sample::Index>(),
                 flip in 1u8..=255,
             ) {
-                let event = Event { index, time, robot, task_arrival: None, wait_until: None };
+                let event = Event {
+                    index,
+                    time,
+                    robot,
+                    task_arrival: None,
+                    wait_until: None,
+                    released: robot / 2,
+                    release_pending: robot % 2 == 0,
+                    failed: 0,
+                };
                 for msg in [
-                    Msg::Choice { index, robot, action: act, seconds: time },
-                    Msg::Event { event, from: from.clone(), keep: index / 2 },
+                    Msg::Choice { index, robot, action: act, seconds: time, fallback: false },
+                    Msg::Event { event, from: from.clone(), keep: index / 2, rescued: Delta::default() },
                 ] {
                     let mut bytes = enc(&msg);
                     prop_assert_eq!(dec(&bytes), Ok(msg.clone()));

@@ -21,15 +21,29 @@ pub const RUN_LIMIT: Duration = Duration::from_secs(180);
 /// Waits for a child at most `limit`; kills it (and so, through their lifelines, its own
 /// children) if it takes longer.
 pub fn wait_bounded(child: Child, limit: Duration, what: &str) -> Output {
-    let pid = child.id();
+    let pid = child.id().to_string();
+    wait_or_kill(child, limit, what, &pid)
+}
+
+/// [`wait_bounded`] for a child started in a process group of its own
+/// (`CommandExt::process_group(0)`): on timeout the whole group is killed, so a program that
+/// starts helpers (a browser) leaves none behind.
+pub fn wait_bounded_group(child: Child, limit: Duration, what: &str) -> Output {
+    let group = format!("-{}", child.id());
+    wait_or_kill(child, limit, what, &group)
+}
+
+fn wait_or_kill(child: Child, limit: Duration, what: &str, kill_target: &str) -> Output {
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         let _ = tx.send(child.wait_with_output());
     });
     match rx.recv_timeout(limit) {
-        Ok(out) => out.expect("wait for mrta"),
+        Ok(out) => out.expect("wait for the child"),
         Err(_) => {
-            let _ = Command::new("kill").args(["-9", &pid.to_string()]).status();
+            let _ = Command::new("kill")
+                .args(["-9", "--", kill_target])
+                .status();
             panic!("{what} did not finish within {limit:?}");
         }
     }
@@ -48,6 +62,11 @@ pub fn mrta<S: AsRef<std::ffi::OsStr>>(args: impl IntoIterator<Item = S>) -> Chi
         .stderr(Stdio::piped())
         .spawn()
         .expect("mrta starts")
+}
+
+/// [`mrta`] waited for at most `RUN_LIMIT` (killed after that, failing the test).
+pub fn mrta_bounded(args: &[&str]) -> Output {
+    wait_bounded(mrta(args), RUN_LIMIT, &format!("mrta {}", args.join(" ")))
 }
 
 pub fn ok(out: &Output, what: &str) {
@@ -175,4 +194,16 @@ pub fn bigcam_50x6(seed: &str) -> Vec<&str> {
     vec![
         "--preset", "bigcam", "--tasks", "50", "--robots", "6", "--seed", seed,
     ]
+}
+
+/// Children killed (SIGKILL) and reaped when dropped: when the test ends, also on failure.
+pub struct Reap(pub Vec<Child>);
+
+impl Drop for Reap {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
 }

@@ -2,6 +2,8 @@
 
 use std::fmt::Write as _;
 
+use mrta_common::markup::esc;
+
 /// One named series of (x, y) points.
 #[derive(Clone, Debug)]
 pub struct Series {
@@ -115,10 +117,4 @@ fn tick(v: f64) -> String {
     } else {
         format!("{v:.3}")
     }
-}
-
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
 }

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context};
 use mrta_common::env::Env;
-use mrta_common::files::{read_scenario, write_atomic};
+use mrta_common::files::{read_scenario, sha256_hex, write_atomic};
 use mrta_common::result::Provenance;
 use mrta_swarm::keys::Keys;
 use mrta_swarm::net::{self, Net, Role, Seal};
@@ -50,9 +50,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let status = StatusOut(args.status);
     let referee = Referee::new(env.clone());
-    let outcome = net::runtime()?.block_on(serve(
-        referee, &keys, seal, config, timeout, startup, &status,
-    ));
+    let handshake = Handshake {
+        scenario_sha: [
+            sha256_hex(scenario.to_json().as_bytes()),
+            sha256_hex(scenario.robots_copy().to_json().as_bytes()),
+        ],
+        seed: args.run.seed,
+    };
+    let opts = Serve {
+        timeout,
+        startup,
+        status,
+        handshake,
+        drill_hold: args.drill_hold,
+    };
+    let outcome = net::runtime()?.block_on(serve(referee, &keys, seal, config, &opts));
     let (referee, stats, reports) = match outcome {
         Ok(v) => v,
         Err(e) => {
@@ -121,6 +133,23 @@ struct Shared {
     started: Option<Instant>,
     /// Choices applied: the watchdog's sign of progress.
     accepted: u64,
+    /// Per robot, the policy its Hello named and the fallbacks its choices reported: the
+    /// result's, also for a robot that fails before its Bye.
+    policies: Vec<String>,
+    fallbacks: Vec<u64>,
+    /// What every robot's Hello must say: the SHA-256 of the scenario (the full one, or its
+    /// robots' copy) and the seed.
+    scenario_sha: [String; 2],
+    seed: u64,
+    /// The last message refused on the world's key, for the start-up error.
+    last_refusal: Option<String>,
+    /// Robots the world failed as scheduled (SPEC 7.3) whose liveliness token is still up,
+    /// and the messages of the next event, held until those tokens are gone.
+    crashing: Vec<u32>,
+    held: Vec<Out>,
+    /// The drill hold: the event to hold, and whether it is being held.
+    drill_hold: Option<u64>,
+    holding: bool,
 }
 
 impl Shared {
@@ -128,6 +157,7 @@ impl Shared {
     fn refuse(&mut self, why: std::fmt::Arguments<'_>) {
         self.stats.world_refused += 1;
         warn!("world-sim refuses {why}");
+        self.last_refusal = Some(why.to_string());
     }
 }
 
@@ -145,6 +175,8 @@ impl Links {
     fn send(&self, s: &mut Shared, to: Dest, msg: &Msg) -> anyhow::Result<()> {
         let key = match to {
             Dest::Robot(k) => &self.robots[k as usize],
+            // One put on the key that matches every robot's own key (a `Release`).
+            Dest::Robots => &self.all,
             Dest::World => unreachable!("the world does not send to itself"),
         };
         self.put(s, key, msg)
@@ -181,20 +213,89 @@ impl Links {
         let _ = self.signals.send(Signal::Failed(e));
     }
 
-    /// Starts the next event, or ends the episode.
+    /// Starts the next event, or ends the episode. A robot that fails as scheduled before it
+    /// (SPEC 7.3) is told so, crashes, and the event goes out once its liveliness token is gone.
     fn advance(&self, s: &mut Shared) {
-        match s.referee.start_next(&mut s.out) {
-            Some(_) => {
-                for o in std::mem::take(&mut s.out) {
-                    if let Err(e) = self.send(s, o.to, &o.msg) {
-                        return self.fail(s, e);
-                    }
+        let next = s.referee.start_next(&mut s.out).is_some();
+        self.dispatch(s, next);
+    }
+
+    /// Sends what the referee put out: the announcements at once (a robot that fails as
+    /// scheduled is told so and its report is made here), the rest once no robot is still to
+    /// crash; `more` false: the episode is over.
+    fn dispatch(&self, s: &mut Shared, more: bool) {
+        let mut outs = std::mem::take(&mut s.out).into_iter();
+        // The announcements (releases, failures) come first, then the event's messages.
+        for o in outs.by_ref() {
+            let failing = match &o.msg {
+                Msg::Fail { robot, .. } => Some(*robot),
+                Msg::Release { .. } => None,
+                _ => {
+                    s.held.push(o);
+                    break;
                 }
+            };
+            if let Err(e) = self.send(s, o.to, &o.msg) {
+                return self.fail(s, e);
             }
-            None => {
+            if let Some(k) = failing {
+                if s.alive[k as usize] {
+                    s.crashing.push(k);
+                }
+                self.status.say(&Status::Failed { robot: k });
+                // Its report is the world's: the policy its Hello named, the fallbacks its
+                // choices counted.
+                s.reports[k as usize] = Some(RobotReport {
+                    policy: s.policies[k as usize].clone(),
+                    fallbacks: s.fallbacks[k as usize],
+                });
+            }
+        }
+        s.held.extend(outs);
+        if let Some(ev) = s.referee.current().copied() {
+            if more && s.drill_hold == Some(ev.index) {
+                s.drill_hold = None;
+                s.holding = true;
+                let holders = s
+                    .held
+                    .iter()
+                    .filter_map(|o| match (&o.msg, o.to) {
+                        (Msg::Call { .. }, Dest::Robot(h)) => Some(h),
+                        _ => None,
+                    })
+                    .collect();
+                self.status.say(&Status::Held {
+                    event: ev.index,
+                    decider: ev.robot,
+                    holders,
+                });
+            }
+        }
+        match more {
+            true => self.release_held(s),
+            false => {
+                s.held.clear();
                 s.stats.episode_seconds = s.started.map_or(0.0, |t| t.elapsed().as_secs_f64());
                 self.stop(s, None);
                 let _ = self.signals.send(Signal::EpisodeOver);
+                // A robot that failed sends no Bye: settled once its token is gone.
+                for k in 0..s.alive.len() as u32 {
+                    if s.referee.world().is_down(k as usize) && !s.crashing.contains(&k) {
+                        self.settle(s, k);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Sends the held messages of the next event once no robot is still to crash.
+    fn release_held(&self, s: &mut Shared) {
+        if !s.crashing.is_empty() || s.holding {
+            return;
+        }
+        for o in std::mem::take(&mut s.held) {
+            if let Err(e) = self.send(s, o.to, &o.msg) {
+                return self.fail(s, e);
             }
         }
     }
@@ -221,14 +322,34 @@ impl Links {
                     "robot {k} left the run before it started (its liveliness token disappeared)"
                 ),
             ),
+            Phase::Running | Phase::Stopping if !up && s.crashing.contains(&k) => {
+                // A scheduled failure (SPEC 7.3): the robot crashed as told.
+                s.crashing.retain(|&j| j != k);
+                debug!("robot {k} crashed as scheduled");
+                if s.phase == Phase::Running {
+                    self.release_held(s);
+                } else {
+                    self.settle(s, k);
+                }
+            }
+            _ if !up && s.referee.world().is_down(k as usize) => {
+                debug!("robot {k}, failed, is gone");
+            }
             Phase::Running if !up => {
+                // A crash nobody scheduled (SPEC 7.3, issue 12): the robot fails before the
+                // next decision it could make, and the run goes on without it.
                 let at = s.referee.current().map_or(String::new(), |ev| {
-                    format!(" at event {} (t = {} s)", ev.index, ev.time)
+                    format!(" during event {} (t = {} s)", ev.index, ev.time)
                 });
-                self.fail(
-                    s,
-                    anyhow!("robot {k} left the run{at}: its liveliness token disappeared"),
-                );
+                warn!("robot {k} left the run{at}: its liveliness token disappeared; it fails");
+                // The drill hold ends with the first robot lost.
+                s.holding = false;
+                if s.referee.current().is_some_and(|ev| ev.robot == k) {
+                    // Its event is taken back: what is held of it goes with it.
+                    s.held.clear();
+                }
+                let more = s.referee.robot_lost(k, &mut s.out);
+                self.dispatch(s, more);
             }
             Phase::Stopping if !up => self.settle(s, k),
             _ => debug!("liveliness of robot {k}: {up}"),
@@ -253,8 +374,36 @@ impl Links {
             Err(e) => return s.refuse(format_args!("a message on {}: {e}", self.keys.world())),
         };
         match (s.phase, msg) {
-            (Phase::Starting, Msg::Hello { robot }) if (robot as usize) < s.hello.len() => {
+            (
+                Phase::Starting,
+                Msg::Hello {
+                    robot,
+                    policy,
+                    scenario,
+                    seed,
+                },
+            ) if (robot as usize) < s.hello.len() => {
+                let mut differs = Vec::new();
+                if !s.scenario_sha.contains(&scenario) {
+                    differs.push(format!(
+                        "its scenario has SHA-256 {scenario}, this run's {} (robots' copy {})",
+                        s.scenario_sha[0], s.scenario_sha[1]
+                    ));
+                }
+                if seed != s.seed {
+                    differs.push(format!("its seed is {seed}, this run's {}", s.seed));
+                }
+                if !differs.is_empty() {
+                    return self.fail(
+                        s,
+                        anyhow!(
+                            "robot {robot} does not belong to this run: {}",
+                            differs.join("; ")
+                        ),
+                    );
+                }
                 s.hello[robot as usize] = true;
+                s.policies[robot as usize] = policy;
                 if s.hello.iter().all(|&h| h) {
                     s.phase = Phase::Running;
                     s.stats.robots_ready_seconds = s.opened.elapsed().as_secs_f64();
@@ -271,10 +420,12 @@ impl Links {
                     robot,
                     action,
                     seconds,
+                    fallback,
                 },
             ) => match s.referee.choice(index, robot, action) {
                 Ok(()) => {
                     s.accepted += 1;
+                    s.fallbacks[robot as usize] += u64::from(fallback);
                     s.stats.decide_seconds[robot as usize].push(seconds);
                     s.stats.events += 1;
                     self.status.say(&Status::Progress {
@@ -298,6 +449,8 @@ impl Links {
                 s.reports[robot as usize] = Some(RobotReport { policy, fallbacks });
                 self.settle(s, robot);
             }
+            // A robot says Hello again until the world's first message reaches it.
+            (_, Msg::Hello { robot, .. }) if s.hello.get(robot as usize) == Some(&true) => {}
             (phase, other) => s.refuse(format_args!(
                 "a {} on {} ({phase:?})",
                 other.kind(),
@@ -305,6 +458,27 @@ impl Links {
             )),
         }
     }
+}
+
+/// How the world serves a run: the waits, the status lines, the handshake.
+#[derive(Debug, Clone)]
+pub struct Serve {
+    /// The longest wait for a promised message.
+    pub timeout: Duration,
+    /// The longest wait for every robot's Hello.
+    pub startup: Duration,
+    pub status: StatusOut,
+    pub handshake: Handshake,
+    /// The drill hold (`--drill-hold`).
+    pub drill_hold: Option<u64>,
+}
+
+/// What every robot's `Hello` must say (checked before event 0).
+#[derive(Debug, Clone)]
+pub struct Handshake {
+    /// SHA-256 of the scenario's canonical JSON, and of its robots' copy.
+    pub scenario_sha: [String; 2],
+    pub seed: u64,
 }
 
 /// The world over zenoh: waits for every robot, runs the episode, says Stop and collects each
@@ -316,10 +490,15 @@ pub async fn serve(
     keys: &Keys,
     seal: Seal,
     config: zenoh::Config,
-    timeout: Duration,
-    startup: Duration,
-    status: &StatusOut,
+    opts: &Serve,
 ) -> anyhow::Result<(Referee, SwarmStats, Vec<RobotReport>)> {
+    let Serve {
+        timeout,
+        startup,
+        ref status,
+        ref handshake,
+        ..
+    } = *opts;
     let m = referee.env().robots;
     let opened = Instant::now();
     let net = Net::open(config, timeout).await?;
@@ -351,6 +530,15 @@ pub async fn serve(
         opened,
         started: None,
         accepted: 0,
+        policies: vec![String::new(); m as usize],
+        scenario_sha: handshake.scenario_sha.clone(),
+        seed: handshake.seed,
+        last_refusal: None,
+        fallbacks: vec![0; m as usize],
+        crashing: Vec::new(),
+        held: Vec::new(),
+        drill_hold: opts.drill_hold,
+        holding: false,
     }));
     let _sub = {
         let (shared, links) = (shared.clone(), links.clone());
@@ -390,8 +578,11 @@ pub async fn serve(
                 let missing: Vec<String> = shared.lock().map(|s| {
                     (0..m as usize).filter(|&k| !s.hello[k]).map(|k| k.to_string()).collect()
                 }).unwrap_or_default();
+                let refused = shared.lock().ok().and_then(|s| {
+                    s.last_refusal.clone().map(|r| format!("; {} messages refused, the last: {r}", s.stats.world_refused))
+                }).unwrap_or_default();
                 break Err(fail(anyhow!(
-                    "robots {} did not come up within {startup:?} (no sealed Hello on {})",
+                    "robots {} did not come up within {startup:?} (no sealed Hello on {}{refused})",
                     missing.join(", "),
                     keys.world()
                 )));

@@ -64,8 +64,8 @@ pub enum Failure {
 }
 
 /// Runs one episode of `method` on `scenario` with run seed `seed`. `drill` is the failure
-/// drill of the tests: the local engine fails at once, the swarm kills robot 0 after its first
-/// event (a real failure path).
+/// drill of the tests: the local engine fails at once, the swarm's world-sim is killed after
+/// the first event (a real failure path: the swarm survives robots, not its world).
 pub fn run_episode(
     scenario: &Scenario,
     method: &Method,
@@ -95,7 +95,7 @@ pub fn run_episode(
         }
         Engine::Swarm => {
             let opts = crate::swarm::SwarmOptions {
-                kill_robot_at: drill.then_some((0, 1)),
+                kill_world_at: drill.then_some(1),
                 ..Default::default()
             };
             let run =

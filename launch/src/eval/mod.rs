@@ -28,6 +28,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use mrta_common::files::{read_scenario, write_atomic};
 use mrta_common::preset::Preset;
+use mrta_common::variant::Variant;
 use mrta_common::Scenario;
 
 use crate::cli::Engine;
@@ -52,8 +53,9 @@ fn parse_cells(s: &str) -> Result<Cells, String> {
 /// The seed ranges, shown at the end of `mrta eval --help`.
 const SEEDS_HELP: &str = "\
 Seeds: sample i of every cell has seed 10000000 + S * 1000000 + i (S = --seed, i < 1000000). \
-The scenario is the preset's draw from that seed, so `mrta run --preset P --tasks N --robots M \
---seed SEED --engine local` runs the same episode, and every method runs it with that run seed \
+The scenario is the preset's draw from that seed (with --online and --fleet applied), so `mrta \
+run --preset P --tasks N --robots M --seed SEED --engine local` (with the same --online and \
+--fleet) runs the same episode, and every method runs it with that run seed \
 (paired). Training uses seeds below 3000000 (imitation 0.., validation 500000.., held-out \
 1000000.., PPO rollouts 2000000..), so no evaluation scenario was seen in training. With \
 --scenarios, the files of a cell, in name order, get run seeds 10000000 + S * 1000000 + i. \
@@ -93,6 +95,14 @@ pub struct EvalArgs {
     /// Scenario preset of --grid or --cells [default: the grid's; bigcam for --cells].
     #[arg(long, value_parser = parse_preset, conflicts_with = "scenarios")]
     pub preset: Option<Preset>,
+    /// Release this share of each drawn scenario's tasks online (docs/spec.md 7.2), as `mrta
+    /// generate --online` does.
+    #[arg(long, value_name = "SHARE", value_parser = crate::cli::parse_share, conflicts_with = "scenarios")]
+    pub online: Option<f64>,
+    /// A mixed fleet for every drawn scenario (docs/spec.md 7.1), as `mrta generate --fleet`:
+    /// its counts must sum to every cell's robots.
+    #[arg(long, value_name = "MIX", value_parser = crate::cli::parse_fleet, conflicts_with = "scenarios")]
+    pub fleet: Option<mrta_common::variant::Fleet>,
     /// Engine of every episode: `local` (one process) or `swarm` (a world-sim and a process
     /// per robot, over zenoh, per episode).
     #[arg(long, value_enum, default_value_t = Engine::Local)]
@@ -114,7 +124,7 @@ pub struct EvalArgs {
     #[arg(long, short)]
     pub quiet: bool,
     /// Failure drill for tests: every episode of this scenario id fails (local: at once;
-    /// swarm: robot 0 is killed after the first event).
+    /// swarm: the world-sim is killed after the first event).
     #[arg(long, hide = true, value_name = "SCENARIO")]
     pub drill_fail: Option<String>,
 }
@@ -227,22 +237,30 @@ fn plan(args: &EvalArgs) -> anyhow::Result<Plan> {
             .with_context(|| format!("--methods: method {label} ({policy})"))?;
         methods.push(m);
     }
+    let variant = Variant {
+        online: args.online,
+        fleet: args.fleet.clone(),
+    };
+    let with_variant = |source: String| match variant.label() {
+        label if label.is_empty() => source,
+        label => format!("{source}, {label}"),
+    };
     let (source, preset, cells) = match (&args.grid, &args.cells, &args.scenarios) {
         (Some(g), _, _) => {
             let preset = args.preset.unwrap_or(g.preset());
             (
-                format!("grid {}", g.name()),
+                with_variant(format!("grid {}", g.name())),
                 Some(preset),
-                draw(args, preset, &g.cells()),
+                draw(args, &variant, preset, &g.cells())?,
             )
         }
         (_, Some(Cells(cells)), _) => {
             let preset = args.preset.unwrap_or(Preset::Bigcam);
             let names: Vec<String> = cells.iter().map(|c| c.to_string()).collect();
             (
-                format!("cells {}", names.join(",")),
+                with_variant(format!("cells {}", names.join(","))),
                 Some(preset),
-                draw(args, preset, cells),
+                draw(args, &variant, preset, cells)?,
             )
         }
         (_, _, Some(dir)) => (
@@ -266,24 +284,38 @@ fn plan(args: &EvalArgs) -> anyhow::Result<Plan> {
     })
 }
 
-fn draw(args: &EvalArgs, preset: Preset, cells: &[Cell]) -> Vec<CellPlan> {
-    cells
-        .iter()
-        .map(|c| CellPlan {
+/// The preset's draws of every cell, with the variant (`--online`, `--fleet`) applied.
+fn draw(
+    args: &EvalArgs,
+    variant: &Variant,
+    preset: Preset,
+    cells: &[Cell],
+) -> anyhow::Result<Vec<CellPlan>> {
+    let mut plans = Vec::new();
+    for c in cells {
+        let robots = variant
+            .robots(Some(c.robots), c.robots)
+            .map_err(|e| anyhow::anyhow!("cell {c}: {e}"))?;
+        let mut samples = Vec::new();
+        for i in 0..args.samples {
+            let seed = grid::sample_seed(args.seed, i);
+            let mut scenario = preset.generate(c.tasks, robots, seed);
+            variant
+                .apply(&mut scenario, seed)
+                .map_err(|e| anyhow::anyhow!("cell {c}: {e}"))?;
+            samples.push(Sample {
+                id: seed.to_string(),
+                seed,
+                scenario,
+            });
+        }
+        plans.push(CellPlan {
             name: c.to_string(),
-            robots: c.robots,
-            samples: (0..args.samples)
-                .map(|i| {
-                    let seed = grid::sample_seed(args.seed, i);
-                    Sample {
-                        id: seed.to_string(),
-                        seed,
-                        scenario: preset.generate(c.tasks, c.robots, seed),
-                    }
-                })
-                .collect(),
-        })
-        .collect()
+            robots,
+            samples,
+        });
+    }
+    Ok(plans)
 }
 
 fn read_dir(dir: &Path, seed: u64) -> anyhow::Result<Vec<CellPlan>> {

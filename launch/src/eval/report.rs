@@ -2,7 +2,7 @@
 //! its style and the box plots inline: it loads nothing.
 
 use super::summary::{CellSummary, Summary};
-use super::svg::esc;
+use mrta_common::markup::{esc, page};
 
 /// A block of the report.
 pub enum Block {
@@ -363,18 +363,17 @@ fn inline(text: &str) -> String {
     out
 }
 
+/// The report's style sheet (inline in the page).
+const STYLE: &str = "body { font-family: sans-serif; margin: 2em; max-width: 80em; }
+table { border-collapse: collapse; margin: 0.5em 0 1.5em; }
+th, td { border: 1px solid #bbb; padding: 0.2em 0.6em; text-align: right; }
+th:first-child, td:first-child { text-align: left; }
+th { background: #eee; }
+code { background: #f4f4f4; }
+";
+
 pub fn html(doc: &[Block], svg: &str) -> String {
-    let mut out = String::from(
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\"/>\n\
-         <title>mrta eval report</title>\n<style>\n\
-         body { font-family: sans-serif; margin: 2em; max-width: 80em; }\n\
-         table { border-collapse: collapse; margin: 0.5em 0 1.5em; }\n\
-         th, td { border: 1px solid #bbb; padding: 0.2em 0.6em; text-align: right; }\n\
-         th:first-child, td:first-child { text-align: left; }\n\
-         th { background: #eee; }\n\
-         code { background: #f4f4f4; }\n\
-         </style>\n</head>\n<body>\n",
-    );
+    let mut out = String::new();
     let mut first = true;
     for b in doc {
         match b {
@@ -405,8 +404,7 @@ pub fn html(doc: &[Block], svg: &str) -> String {
         }
         first = false;
     }
-    out.push_str("</body>\n</html>\n");
-    out
+    page("mrta eval report", STYLE, &out, None)
 }
 
 #[cfg(test)]

@@ -4,6 +4,8 @@
 
 use std::fmt::Write as _;
 
+use mrta_common::markup::esc;
+
 use super::rows::Row;
 use super::stats;
 use super::summary::Summary;
@@ -11,14 +13,6 @@ use super::summary::Summary;
 const COLORS: [&str; 8] = [
     "#4e79a7", "#f28e2b", "#59a14f", "#e15759", "#76b7b2", "#b07aa1", "#edc948", "#9c755f",
 ];
-
-/// Escapes text for XML.
-pub fn esc(text: &str) -> String {
-    text.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
 
 /// A box's five numbers and its outliers.
 struct BoxStats {
