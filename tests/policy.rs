@@ -59,9 +59,24 @@ fn refusals_name_what_is_wrong_and_what_was_expected() {
 
     let mut m = base.clone();
     writer::set_meta(&mut m, "mrta.task_graph", "topological");
-    let msg = refusal(dir.path(), "topo.onnx", &m);
+    writer::set_meta(&mut m, "mrta.td.hops", "0");
+    let msg = refusal(dir.path(), "topo-hops.onnx", &m);
     assert!(
-        msg.contains("topological") && msg.contains("not implemented yet"),
+        msg.contains("`mrta.td.hops` is \"0\"; expected an integer 1 to 64"),
+        "{msg}"
+    );
+
+    let mut m = base.clone();
+    writer::set_meta(&mut m, "mrta.task_graph", "topological");
+    writer::set_meta(&mut m, "mrta.td.radius", "-0.3");
+    let msg = refusal(dir.path(), "topo-radius.onnx", &m);
+    assert!(msg.contains("`mrta.td.radius` is \"-0.3\""), "{msg}");
+
+    let mut m = base.clone();
+    writer::set_meta(&mut m, "mrta.td.radius", "0.3");
+    let msg = refusal(dir.path(), "td-feature.onnx", &m);
+    assert!(
+        msg.contains("`mrta.td.radius` is set but `mrta.task_graph` is not \"topological\""),
         "{msg}"
     );
 

@@ -337,6 +337,7 @@ fn sampling_is_seeded() {
             hyper: tiny(),
             tasks: Size::Dynamic,
             robots: Size::Dynamic,
+            task_graph: mrta_policy::contract::TaskGraph::Feature,
             seed: 11,
         };
         let path = write(
@@ -454,6 +455,7 @@ fn write_then_inspect() {
         hyper: tiny(),
         tasks: Size::Fixed(50),
         robots: Size::Fixed(6),
+        task_graph: mrta_policy::contract::TaskGraph::Feature,
         seed: 9,
     });
     let line = mrta_policy::tools::write(&what, &out).expect("writes");

@@ -527,6 +527,47 @@ fn a_robot_that_stops_answering_is_declared_failed_after_the_lease() {
     }
 }
 
+/// A hung robot that wakes up after the world declared it failed (SIGSTOP, the lease runs out,
+/// then SIGCONT instead of the launcher's SIGKILL) takes no further part: it exits on its own
+/// while the run goes on, and the result is the same as if it had been killed (it replays on
+/// the local engine).
+#[test]
+fn a_hung_robot_that_wakes_up_takes_no_part_and_exits() {
+    let scenario = Preset::Bigcam.generate(50, 6, 5);
+    let tag = "wake-after-failure";
+    let run_id = unique_run_id(tag);
+    let port = free_port().expect("port");
+    let mut opts = SwarmOptions {
+        stop_robot_at: Some((2, 10)),
+        wake_failed: true,
+        timeout: 10.0,
+        ..options(&run_id, port)
+    };
+    opts.zenoh.lease = Some(1.0);
+    let run = run_swarm(&scenario, "expert", 5, &opts)
+        .unwrap_or_else(|e| panic!("{tag}: the run goes on: {e:#}"));
+    eprintln!(
+        "{tag}: fenced {} time(s), robot 2 {:?}, world refused {}",
+        run.stats.fenced, run.robot_exits[2], run.stats.world_refused
+    );
+    assert_eq!(run.result.failures.len(), 1, "{:?}", run.result.failures);
+    assert_eq!(run.result.failures[0].robot, 2);
+    replays_on_the_local_engine(&scenario, &run.result, 5, tag);
+    let exit = run.robot_exits[2].clone().expect("robot 2 was reaped");
+    assert!(
+        !exit.contains("signal"),
+        "{tag}: robot 2 exited on its own, not killed: {exit}"
+    );
+    // On this one host the robot's link was closed by the lease: it wakes up to find the
+    // world gone from its view and exits (status 1). A robot that gets back in (a reconnect
+    // across hosts) is fenced by the world instead (`fenced` in the stats).
+    assert_eq!(
+        processes_with(&run_id),
+        Vec::<u32>::new(),
+        "{tag}: processes left"
+    );
+}
+
 /// Kills at exact points of the protocol (the world holds event N and the launcher SIGKILLs its
 /// decider before its choice, or a holder the decider waits for): the decider's failure comes
 /// just before decision N (its event is taken back), a holder's just before N + 1 (the world

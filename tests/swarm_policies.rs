@@ -104,6 +104,67 @@ fn a_sampled_onnx_policy_in_the_swarm_equals_the_local_engine_with_the_same_seed
     }
 }
 
+/// Files that read the topological task graph (`mrta.task_graph = topological`, CAPAM-TD's
+/// operator): each robot-node computes the operator itself (again when a task is released
+/// online), and the swarm's log equals the local engine's, where the robots share one
+/// computation. The operator reaches the decisions: the same network reading the feature task
+/// graph decides otherwise (shown with the incentive architecture, whose random weights vary
+/// more from edge to edge than the direct one's scores).
+#[test]
+fn a_topological_policy_in_the_swarm_equals_the_local_engine() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scenario = dir.path().join("online.json");
+    let s = scenario.to_str().expect("utf-8");
+    ok(
+        &mrta_bounded(&[
+            "generate", "--preset", "capamtd", "--tasks", "60", "--robots", "6", "--online", "0.3",
+            "--seed", "4", "--out", s,
+        ]),
+        "generate",
+    );
+    let write = |arch: &str, graph: &str| {
+        let file = dir.path().join(format!("{arch}-{graph}.onnx"));
+        policy_write(&[
+            "--arch",
+            arch,
+            "--hidden",
+            "16",
+            "--heads",
+            "2",
+            "--seed",
+            "2",
+            "--task-graph",
+            graph,
+            "--out",
+            file.to_str().expect("utf-8"),
+        ]);
+        file.to_str().expect("utf-8").to_string()
+    };
+    let args = |file: &str| -> Vec<String> {
+        ["--scenario", s, "--policy", file, "--seed", "1"]
+            .iter()
+            .map(|a| a.to_string())
+            .collect()
+    };
+    for arch in ["capam", "bigcam"] {
+        let td = write(arch, "topological");
+        let a = args(&td);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        let run = swarm_equals_local(dir.path(), &format!("{arch}-td"), &a);
+        assert_eq!(run.fallbacks, 0, "{arch}");
+        if arch == "bigcam" {
+            let feature = write(arch, "feature");
+            let f = args(&feature);
+            let f: Vec<&str> = f.iter().map(String::as_str).collect();
+            let other = read_result(&run_to_file(dir.path(), "local", "bigcam-feature", &f));
+            assert_ne!(
+                run.decisions, other.decisions,
+                "the topological task graph changed no decision"
+            );
+        }
+    }
+}
+
 #[test]
 fn a_bad_onnx_file_fails_the_swarm_run_naming_the_file_and_leaves_no_process() {
     let dir = tempfile::tempdir().expect("temp dir");

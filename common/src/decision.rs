@@ -59,6 +59,10 @@ pub struct Workspace {
 /// proposes a task for the deciding robot, or none. The engine enforces feasibility.
 pub trait Policy: Send {
     fn name(&self) -> &str;
+    /// Once, when the robot is made (before the episode's first event): work that depends on
+    /// the episode only (a learned policy's topological task graph), so that it is not paid
+    /// inside a decision. What it computes must not change any decision.
+    fn prepare(&mut self, _env: &Env, _know: &Knowledge) {}
     fn choose(&mut self, view: &View<'_>, ws: &mut Workspace) -> Option<u32>;
     /// Decisions so far that fell back to the expert rule (a learned policy whose output was
     /// unusable for that decision).

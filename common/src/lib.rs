@@ -21,6 +21,7 @@ pub mod result;
 pub mod rng;
 pub mod robot;
 pub mod scenario;
+pub mod topology;
 pub mod variant;
 pub mod world;
 

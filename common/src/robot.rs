@@ -28,11 +28,13 @@ impl std::fmt::Debug for RobotBrain {
 }
 
 impl RobotBrain {
-    pub fn new(env: &Env, id: u32, policy: Box<dyn Policy>) -> Self {
+    pub fn new(env: &Env, id: u32, mut policy: Box<dyn Policy>) -> Self {
+        let know = Knowledge::initial(env);
+        policy.prepare(env, &know);
         RobotBrain {
             id,
             state: RobotState::start(env, id),
-            know: Knowledge::initial(env),
+            know,
             policy,
             ws: Workspace::with_capacity(env.robots as usize, env.num_tasks()),
         }

@@ -67,6 +67,10 @@ pub enum Analyze {
     /// Mean Sinkhorn distance between an incentive policy's weights and the expert's, over a
     /// fixed set of states, for a series of checkpoints (the BiG-CAM paper's Fig. 6); CSV + SVG.
     Sinkhorn(mrta_train::analyze::SinkhornArgs),
+    /// CAPAM-TD's topological task graph of a scenario (every task, as at t = 0): each task's
+    /// persistence diagram and the N x N task_graph, as JSON (`mrta-td/1`) for other tools to
+    /// check (docs/policy-contract.md, "The topological task graph").
+    Topology(crate::topology::TopologyArgs),
 }
 
 fn parse_preset(s: &str) -> Result<Preset, String> {
@@ -331,4 +335,7 @@ pub enum BenchWhat {
     Wire,
     /// Swarm episodes (processes over zenoh) next to the local engine, both presets.
     Swarm,
+    /// CAPAM-TD's topological task graph (persistence diagrams, Wasserstein distances) of
+    /// capamtd scenarios, per task count of --sizes.
+    Topology,
 }

@@ -6,6 +6,7 @@ pub mod cli;
 pub mod eval;
 pub mod run;
 pub mod swarm;
+pub mod topology;
 pub mod view;
 
 use std::process::ExitCode;
@@ -45,6 +46,7 @@ pub fn run_cli(args: cli::Cli) -> anyhow::Result<()> {
             mrta_train::cli::run(&a, &command.join(" ")).map(|_| ())
         }
         Command::Analyze(cli::Analyze::Sinkhorn(a)) => mrta_train::analyze::run(&a).map(|_| ()),
+        Command::Analyze(cli::Analyze::Topology(a)) => topology::run(&a).map(|_| ()),
         Command::Eval(a) => eval::run(&a),
     }
 }

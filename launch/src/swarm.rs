@@ -52,6 +52,10 @@ pub struct SwarmOptions {
     /// Failure drill for tests: SIGKILL the world-sim once it reports this many events done
     /// (the run fails: a swarm survives its robots, not its world).
     pub kill_world_at: Option<u64>,
+    /// Failure drill for tests: a robot the world declares failed is not SIGKILLed, and one
+    /// `stop_robot_at` stopped gets SIGCONT instead: it wakes up in a run that went on
+    /// without it, and the world fences it (tells it to stop).
+    pub wake_failed: bool,
     /// ONNX policies: greedy or drawn (`--sample`, `--epsilon`), passed to every robot-node.
     pub sampling: Sampling,
     /// The run's message limit in bytes [default: `wire::message_limit` of the scenario].
@@ -74,6 +78,7 @@ impl Default for SwarmOptions {
             kill_world_at: None,
             stop_robot_at: None,
             kill_at_hold: None,
+            wake_failed: false,
             sampling: Sampling::default(),
             max_message_size: None,
             zenoh: ZenohArgs::default(),
@@ -93,6 +98,18 @@ pub struct SwarmRun {
     /// From starting the world-sim to every child having exited.
     pub total_seconds: f64,
     pub run_id: String,
+    /// How each robot-node ended, by robot: its exit status (`exit status: 0`, `signal: 9
+    /// (SIGKILL)`, ...), as the launcher saw it.
+    pub robot_exits: Vec<Option<String>>,
+}
+
+/// What [`Launch::run`] measured.
+struct Ran {
+    result: RunResult,
+    stats: SwarmStats,
+    startup_seconds: f64,
+    total_seconds: f64,
+    robot_exits: Vec<Option<String>>,
 }
 
 /// zenoh's threads in a child (see the constant), unless the user set ZENOH_RUNTIME.
@@ -195,7 +212,13 @@ pub fn run_swarm(
         .enable_all()
         .build()
         .context("cannot start the tokio runtime")?;
-    let (mut result, stats, startup_seconds, total_seconds) = runtime.block_on(launch.run())?;
+    let Ran {
+        mut result,
+        stats,
+        startup_seconds,
+        total_seconds,
+        robot_exits,
+    } = runtime.block_on(launch.run())?;
     // The policies are what the robots reported in their Byes (the world-sim loads none).
     let policies = std::mem::take(&mut result.produced_by.policies);
     result.produced_by = Provenance::new("swarm", policies, seed, scenario);
@@ -205,6 +228,7 @@ pub fn run_swarm(
         startup_seconds,
         total_seconds,
         run_id,
+        robot_exits,
     })
 }
 
@@ -234,6 +258,18 @@ fn describe(status: &std::io::Result<ExitStatus>) -> String {
     match status {
         Ok(s) => s.to_string(),
         Err(e) => format!("cannot wait for it: {e}"),
+    }
+}
+
+/// Keeps how a robot-node ended.
+fn note_exit(
+    exits: &mut [Option<String>],
+    joined: Result<(u32, std::io::Result<ExitStatus>), tokio::task::JoinError>,
+) {
+    if let Ok((k, status)) = joined {
+        if let Some(slot) = exits.get_mut(k as usize) {
+            *slot = Some(describe(&status));
+        }
     }
 }
 
@@ -292,7 +328,7 @@ impl Launch {
             .with_context(|| format!("cannot start robot-node {k} ({})", self.program.display()))
     }
 
-    async fn run(self) -> anyhow::Result<(RunResult, SwarmStats, f64, f64)> {
+    async fn run(self) -> anyhow::Result<Ran> {
         let started = Instant::now();
         let out = self.dir.join("result.json");
         let stats_path = self.dir.join("stats.json");
@@ -332,6 +368,7 @@ impl Launch {
         let mut drawn = Instant::now();
         let mut killed: Option<u32> = None;
         let mut pids: Vec<Option<u32>> = Vec::new();
+        let mut exits: Vec<Option<String>> = vec![None; self.robots as usize];
         let mut stopped = false;
         let ended = loop {
             tokio::select! {
@@ -402,9 +439,20 @@ impl Launch {
                                 let _ = kill.send(Some(k));
                             }
                         }
+                        Ok(Status::Failed { robot }) if self.opts.wake_failed => {
+                            let stopped_one = self.opts.stop_robot_at.map(|(k, _)| k);
+                            if stopped && stopped_one == Some(robot) {
+                                if let Some(Some(pid)) = pids.get(robot as usize) {
+                                    let _ = std::process::Command::new("kill")
+                                        .args(["-CONT", &pid.to_string()])
+                                        .status();
+                                }
+                            }
+                        }
                         Ok(Status::Failed { robot }) => {
                             // SPEC 7.3, as scheduled: the robot is told and crashes on its
-                            // own; SIGKILL makes sure.
+                            // own; SIGKILL makes sure. A robot declared failed for a lost
+                            // token may still run (hung, or cut off): it goes too.
                             let _ = kill.send(Some(robot));
                         }
                         Ok(Status::Error(e)) => world_error = Some(e),
@@ -421,6 +469,9 @@ impl Launch {
                         break Ended::Robot(k, describe(&status));
                     }
                     tracing::debug!("robot-node {k} exited: {}", describe(&status));
+                    if let Some(slot) = exits.get_mut(k as usize) {
+                        *slot = Some(describe(&status));
+                    }
                 }
                 s = interrupt.next() => break Ended::Signal(s),
             }
@@ -450,19 +501,30 @@ impl Launch {
             let _ = world.start_kill();
             Duration::from_secs(10)
         };
-        let reaped =
-            tokio::time::timeout(grace, async { while robots.join_next().await.is_some() {} })
-                .await;
+        let reaped = tokio::time::timeout(grace, async {
+            while let Some(j) = robots.join_next().await {
+                note_exit(&mut exits, j);
+            }
+        })
+        .await;
         if reaped.is_err() {
             let _ = kill.send(None);
-            while robots.join_next().await.is_some() {}
+            while let Some(j) = robots.join_next().await {
+                note_exit(&mut exits, j);
+            }
         }
         let _ = world.wait().await;
         outcome?;
         let total = started.elapsed().as_secs_f64();
         let result: RunResult = read_json(&out)?;
         let stats: SwarmStats = read_json(&stats_path)?;
-        Ok((result, stats, ready_at.unwrap_or(f64::NAN), total))
+        Ok(Ran {
+            result,
+            stats,
+            startup_seconds: ready_at.unwrap_or(f64::NAN),
+            total_seconds: total,
+            robot_exits: exits,
+        })
     }
 }
 

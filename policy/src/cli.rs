@@ -78,6 +78,16 @@ pub struct WriteArgs {
     /// Attention heads [default: 8].
     #[arg(long)]
     pub heads: Option<usize>,
+    /// The task graph the network reads: `feature`, or `topological` (CAPAM-TD's operator,
+    /// with --td-radius and --td-hops; docs/policy-contract.md).
+    #[arg(long, default_value = "feature", value_parser = ["feature", "topological"])]
+    pub task_graph: String,
+    /// Topological task graph: the neighbour radius.
+    #[arg(long, default_value_t = mrta_common::topology::DEFAULT_RADIUS)]
+    pub td_radius: f64,
+    /// Topological task graph: the hops of a neighbourhood.
+    #[arg(long, default_value_t = mrta_common::topology::DEFAULT_HOPS)]
+    pub td_hops: u32,
     /// expert-incentive: take max_range, speed and alpha from this scenario file.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
@@ -156,6 +166,13 @@ impl WriteArgs {
             hyper,
             tasks: self.tasks,
             robots: self.robots,
+            task_graph: match self.task_graph.as_str() {
+                "topological" => crate::contract::TaskGraph::Topological(
+                    mrta_common::topology::TdParams::new(self.td_radius, self.td_hops)
+                        .map_err(|e| anyhow::anyhow!("--td-radius/--td-hops: {e}"))?,
+                ),
+                _ => crate::contract::TaskGraph::Feature,
+            },
             seed: self.seed,
         }))
     }

@@ -5,6 +5,7 @@
 use std::collections::BTreeSet;
 use std::fmt;
 
+use mrta_common::topology::{self, TdParams};
 use tract_onnx::pb;
 
 /// The contract version this build reads and writes (`mrta.contract`).
@@ -52,19 +53,30 @@ impl fmt::Display for Size {
     }
 }
 
-/// `mrta.task_graph`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// `mrta.task_graph`, with `mrta.td.radius` and `mrta.td.hops` for `topological`.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum TaskGraph {
     Feature,
-    Topological,
+    /// CAPAM-TD's operator (docs/policy-contract.md, "The topological task graph").
+    Topological(TdParams),
 }
 
 impl TaskGraph {
     pub fn name(self) -> &'static str {
         match self {
             TaskGraph::Feature => "feature",
-            TaskGraph::Topological => "topological",
+            TaskGraph::Topological(_) => "topological",
         }
+    }
+
+    /// The metadata entries that say this task graph.
+    pub fn metadata(self) -> Vec<(String, String)> {
+        let mut m = vec![("mrta.task_graph".to_string(), self.name().to_string())];
+        if let TaskGraph::Topological(p) = self {
+            m.push(("mrta.td.radius".to_string(), p.radius.to_string()));
+            m.push(("mrta.td.hops".to_string(), p.hops.to_string()));
+        }
+        m
     }
 }
 
@@ -263,11 +275,10 @@ pub enum ContractError {
     )]
     WrongVersion { found: String },
     #[error(
-        "metadata `mrta.task_graph` is \"topological\": the topological task-graph operator \
-         (CAPAM-TD persistence diagrams) is not implemented yet; this build computes only \
-         `feature` task graphs"
+        "metadata `{key}` is set but `mrta.task_graph` is not \"topological\": only the \
+         topological task graph reads it (docs/policy-contract.md)"
     )]
-    Topological,
+    TdWithoutTopological { key: &'static str },
     #[error(
         "input `{name}` is not in the contract's vocabulary; expected one of: task_features, \
          task_graph, task_mask, robot_features, robot_graph, robot_mask, depot, action_mask"
@@ -418,8 +429,15 @@ pub fn read_contract(model: &pb::ModelProto) -> Result<Contract, ContractError> 
     let tasks = parse_size(props, "mrta.tasks")?;
     let robots = parse_size(props, "mrta.robots")?;
     let task_graph = match meta(props, "mrta.task_graph") {
-        None | Some("feature") => TaskGraph::Feature,
-        Some("topological") => return Err(ContractError::Topological),
+        None | Some("feature") => {
+            for key in ["mrta.td.radius", "mrta.td.hops"] {
+                if meta(props, key).is_some() {
+                    return Err(ContractError::TdWithoutTopological { key });
+                }
+            }
+            TaskGraph::Feature
+        }
+        Some("topological") => TaskGraph::Topological(read_td(props)?),
         Some(v) => {
             return Err(ContractError::BadMeta {
                 key: "mrta.task_graph",
@@ -441,6 +459,41 @@ pub fn read_contract(model: &pb::ModelProto) -> Result<Contract, ContractError> 
             .iter()
             .map(|e| (e.key.clone(), e.value.clone()))
             .collect(),
+    })
+}
+
+/// `mrta.td.radius` (default 0.3) and `mrta.td.hops` (default 2) of a topological file.
+fn read_td(props: &[pb::StringStringEntryProto]) -> Result<TdParams, ContractError> {
+    let radius = match meta(props, "mrta.td.radius") {
+        None => topology::DEFAULT_RADIUS,
+        Some(v) => match v.trim().parse::<f64>() {
+            Ok(r) if r.is_finite() && r > 0.0 => r,
+            _ => {
+                return Err(ContractError::BadMeta {
+                    key: "mrta.td.radius",
+                    found: v.to_string(),
+                    expected: "a finite number > 0 (default 0.3)".into(),
+                })
+            }
+        },
+    };
+    let hops = match meta(props, "mrta.td.hops") {
+        None => topology::DEFAULT_HOPS,
+        Some(v) => match v.trim().parse::<u32>() {
+            Ok(k) if (1..=topology::MAX_HOPS).contains(&k) => k,
+            _ => {
+                return Err(ContractError::BadMeta {
+                    key: "mrta.td.hops",
+                    found: v.to_string(),
+                    expected: format!("an integer 1 to {} (default 2)", topology::MAX_HOPS),
+                })
+            }
+        },
+    };
+    TdParams::new(radius, hops).map_err(|e| ContractError::BadMeta {
+        key: "mrta.td.radius",
+        found: radius.to_string(),
+        expected: e,
     })
 }
 
@@ -792,6 +845,8 @@ mod tests {
                     "mrta.tasks",
                     "mrta.robots",
                     "mrta.task_graph",
+                    "mrta.td.radius",
+                    "mrta.td.hops",
                     "mrta.name",
                     "mrta.description",
                 ])

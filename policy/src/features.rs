@@ -6,10 +6,14 @@
 //! The selection buffers are reused from one decision to the next; the only allocations per
 //! decision are the input tensors tract consumes.
 
+use std::sync::Arc;
+
 use mrta_common::decision::{View, Workspace};
+use mrta_common::env::Env;
 use tract_onnx::prelude::*;
 
-use crate::contract::{Contract, Input, Size, ROBOT_FEATURES, TASK_FEATURES};
+use crate::contract::{Contract, Input, Size, TaskGraph, ROBOT_FEATURES, TASK_FEATURES};
+use crate::td::{TdGraph, TdShared};
 
 /// Not kept by the crop.
 pub const DROPPED: usize = usize::MAX;
@@ -31,6 +35,10 @@ pub struct Features {
     task_feat: Vec<[f64; TASK_FEATURES]>,
     robot_feat: Vec<[f64; ROBOT_FEATURES]>,
     dist: Vec<f64>,
+    /// The topological task graph of the released tasks (a `topological` contract only).
+    td: Option<Arc<TdGraph>>,
+    /// Where the graphs of this file's instances are kept.
+    td_shared: Arc<TdShared>,
 }
 
 fn fed(size: Size, real: usize) -> usize {
@@ -52,7 +60,31 @@ impl Features {
             task_feat: Vec::with_capacity(tasks),
             robot_feat: Vec::with_capacity(robots),
             dist: Vec::with_capacity(tasks.max(robots)),
+            td: None,
+            td_shared: Arc::default(),
         }
+    }
+
+    /// Shares the topological graphs with the other instances of one loaded file.
+    pub fn share_td(&mut self, shared: Arc<TdShared>) {
+        self.td_shared = shared;
+        self.td = None;
+    }
+
+    /// Makes the inputs that depend on the released tasks only (the topological task graph of
+    /// a `topological` contract) ready, computing them only if they changed.
+    pub fn prepare(&mut self, contract: &Contract, env: &Env, released: &[bool]) {
+        if let TaskGraph::Topological(params) = contract.task_graph {
+            let g = self.td_shared.get(self.td.as_ref(), env, released, params);
+            self.td = Some(g);
+        } else {
+            self.td = None;
+        }
+    }
+
+    /// The topological graph the last `select` used.
+    pub fn td(&self) -> Option<&TdGraph> {
+        self.td.as_deref()
     }
 
     /// Chooses and orders the rows and columns, and computes their features. `ws` has been
@@ -61,6 +93,7 @@ impl Features {
         let env = view.env;
         let here = view.own.location();
         let t = view.t;
+        self.prepare(contract, env, &view.know.released);
         // Tasks: the open columns, nearest first, ties by id (columns ascend by id).
         self.dist.clear();
         self.dist
@@ -188,7 +221,17 @@ impl Features {
         match input {
             Input::TaskFeatures => rows_into(out, &self.task_feat),
             Input::RobotFeatures => rows_into(out, &self.robot_feat),
-            Input::TaskGraph => graph_into(out, t, &self.task_feat),
+            Input::TaskGraph => match &self.td {
+                Some(td) => {
+                    let ids = self.task_cols.iter().map(|&c| ws.open[c]);
+                    for (a, ia) in ids.clone().enumerate() {
+                        for (b, ib) in ids.clone().enumerate() {
+                            out[a * t + b] = td.weight(ia, ib) as f32;
+                        }
+                    }
+                }
+                None => graph_into(out, t, &self.task_feat),
+            },
             Input::RobotGraph => graph_into(out, r, &self.robot_feat),
             Input::TaskMask => out[..self.task_cols.len()].fill(1.0),
             Input::RobotMask => out[..self.robot_rows.len()].fill(1.0),
@@ -306,5 +349,82 @@ mod tests {
                 assert_eq!((row[2], row[3]), (1.0, 1.0), "robot {me}: {row:?}");
             }
         }
+    }
+
+    /// A topological contract feeds CAPAM-TD's operator over the released tasks, cropped to
+    /// the fed rows in their order, zero diagonal; the feature graph is not used.
+    #[test]
+    fn topological_task_graph_is_the_operator_on_the_fed_rows() {
+        use mrta_common::topology::{normalise, TaskFacts, TdParams, TopoGraph};
+        let mut s: Scenario = mrta_common::preset::Preset::Capamtd.generate(30, 3, 7);
+        s.tasks[4].release = s.tasks[4].deadline / 2.0;
+        s.validate().expect("valid");
+        let env = Env::new(&s);
+        let params = TdParams::default();
+        let contract = Contract {
+            kind: Kind::Direct,
+            tasks: Size::Fixed(12),
+            robots: Size::Dynamic,
+            task_graph: TaskGraph::Topological(params),
+            name: String::new(),
+            description: String::new(),
+            trained_on: String::new(),
+            metadata: Vec::new(),
+        };
+        let know = Knowledge::initial(&env);
+        let own = RobotState::start(&env, 0);
+        let view = View {
+            env: &env,
+            me: 0,
+            t: 0.0,
+            know: &know,
+            own: &own,
+        };
+        let mut ws = Workspace::with_capacity(3, 30);
+        ws.prepare(&view);
+        assert!(ws.own_decision(&view));
+        let mut f = Features::with_capacity(3, 30);
+        f.select(&contract, &view, &ws);
+        // The operator over the 29 released tasks (task 5 is not), by hand.
+        let released: Vec<u32> = (1..=30).filter(|&i| i != 5).collect();
+        let facts: Vec<TaskFacts> = released
+            .iter()
+            .map(|&i| {
+                let t = env.task(i);
+                TaskFacts {
+                    x: t.pos.x,
+                    y: t.pos.y,
+                    deadline: t.deadline,
+                    demand: t.demand,
+                }
+            })
+            .collect();
+        let g = TopoGraph::compute(&normalise(&facts), params);
+        let local = |id: u32| released.iter().position(|&i| i == id).expect("released");
+        let mut out = vec![0.0f32; f.len(Input::TaskGraph)];
+        f.fill(Input::TaskGraph, &view, &ws, &mut out);
+        let ids: Vec<u32> = f.task_cols.iter().map(|&c| ws.open[c]).collect();
+        assert_eq!(ids.len(), 12);
+        let mut nonzero = 0;
+        for (a, &ia) in ids.iter().enumerate() {
+            for (b, &ib) in ids.iter().enumerate() {
+                let want = g.weight(local(ia), local(ib)) as f32;
+                assert_eq!(out[a * 12 + b], want, "({ia}, {ib})");
+                nonzero += usize::from(want > 0.0);
+            }
+        }
+        assert!(nonzero > 0, "some fed tasks are neighbours");
+        // A second decision reuses the graph; a release makes a new one with the task in it.
+        let first = f.td().map(|g| g as *const _);
+        f.select(&contract, &view, &ws);
+        assert_eq!(f.td().map(|g| g as *const _), first);
+        let mut know = know.clone();
+        know.released[4] = true;
+        let view = View {
+            know: &know,
+            ..view
+        };
+        f.select(&contract, &view, &ws);
+        assert_eq!(f.td().expect("graph").graph.len(), 30);
     }
 }

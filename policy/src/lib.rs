@@ -16,6 +16,7 @@ pub mod features;
 pub mod model;
 pub mod onnx_policy;
 pub mod spec;
+pub mod td;
 pub mod tools;
 pub mod writer;
 

@@ -55,6 +55,8 @@ pub struct LoadedModel {
     weight_mean: Option<usize>,
     weight_std: Option<usize>,
     scores: Option<usize>,
+    /// The topological task graphs its instances computed (a `topological` file only).
+    pub td: Arc<crate::td::TdShared>,
 }
 
 fn tract_err(stage: &'static str) -> impl FnOnce(TractError) -> ContractError {
@@ -231,6 +233,7 @@ impl LoadedModel {
             source: label.to_string(),
             sha256,
             plan,
+            td: Arc::default(),
         })
     }
 

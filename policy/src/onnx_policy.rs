@@ -7,6 +7,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
 use mrta_common::decision::{expert_edge, Expert, Policy, View, Workspace};
+use mrta_common::env::Env;
+use mrta_common::knowledge::Knowledge;
 use mrta_common::rng::{StableRng, Stream};
 use tract_onnx::prelude::*;
 
@@ -156,12 +158,14 @@ impl OnnxPolicy {
         sampling: Sampling,
         total: Arc<AtomicU64>,
     ) -> Self {
+        let mut features = Features::default();
+        features.share_td(Arc::clone(&model.td));
         OnnxPolicy {
             model,
             name,
             robot,
             state: None,
-            features: Features::default(),
+            features,
             sampling,
             rng: StableRng::new(seed, Stream::Robot(robot)),
             weights: Vec::new(),
@@ -336,6 +340,11 @@ impl OnnxPolicy {
 impl Policy for OnnxPolicy {
     fn name(&self) -> &str {
         &self.name
+    }
+
+    fn prepare(&mut self, env: &Env, know: &Knowledge) {
+        self.features
+            .prepare(&self.model.contract, env, &know.released);
     }
 
     fn choose(&mut self, view: &View<'_>, ws: &mut Workspace) -> Option<u32> {

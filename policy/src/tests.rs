@@ -30,6 +30,7 @@ fn every_architecture_loads_and_decides() {
                 hyper: small,
                 tasks,
                 robots,
+                task_graph: crate::contract::TaskGraph::Feature,
                 seed: 3,
             };
             let model = load(&arch::build(&spec).expect("builds"));
@@ -78,6 +79,7 @@ fn bench_hyper_sweep() {
             },
             tasks: Size::Fixed(50),
             robots: Size::Fixed(6),
+            task_graph: crate::contract::TaskGraph::Feature,
             seed: 1,
         };
         let model = load(&arch::build(&spec).expect("builds"));

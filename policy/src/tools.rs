@@ -253,6 +253,7 @@ pub fn bench(decisions: usize) -> anyhow::Result<String> {
         hyper,
         tasks,
         robots,
+        task_graph: crate::contract::TaskGraph::Feature,
         seed: 1,
     };
     let cases = [

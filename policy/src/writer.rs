@@ -66,6 +66,7 @@ pub struct Meta {
     pub kind: Kind,
     pub tasks: Size,
     pub robots: Size,
+    pub task_graph: TaskGraph,
     pub name: String,
     pub description: String,
     pub trained_on: String,
@@ -303,14 +304,13 @@ impl GraphBuilder {
             ("mrta.kind".to_string(), meta.kind.name().to_string()),
             ("mrta.tasks".to_string(), size(meta.tasks)),
             ("mrta.robots".to_string(), size(meta.robots)),
-            (
-                "mrta.task_graph".to_string(),
-                TaskGraph::Feature.name().to_string(),
-            ),
+        ];
+        props.extend(meta.task_graph.metadata());
+        props.extend([
             ("mrta.name".to_string(), meta.name.clone()),
             ("mrta.description".to_string(), meta.description.clone()),
             ("mrta.trained_on".to_string(), meta.trained_on.clone()),
-        ];
+        ]);
         props.extend(meta.extra.iter().cloned());
         pb::ModelProto {
             ir_version: IR_VERSION,

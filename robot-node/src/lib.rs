@@ -311,8 +311,13 @@ pub async fn serve(
             }
             signal = rx.recv() => match signal {
                 Some(Signal::Stopped(error)) => {
-                    if let Some(e) = error {
-                        debug!(robot = me, "the run failed: {e}");
+                    match error {
+                        // Fenced: this robot was declared failed and the run went on.
+                        Some(e) if e.starts_with(&format!("robot {me} was declared failed")) => {
+                            warn!(robot = me, "the world stopped this robot: {e}");
+                        }
+                        Some(e) => debug!(robot = me, "the run failed: {e}"),
+                        None => {}
                     }
                     break Ok(());
                 }

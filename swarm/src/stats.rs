@@ -20,6 +20,9 @@ pub struct SwarmStats {
     pub world_refused: u64,
     /// The largest message the world-sim sent, in bytes.
     pub world_largest: u64,
+    /// Times a robot declared failed showed up again and was told to stop (fenced).
+    #[serde(default)]
+    pub fenced: u64,
     /// Each decision's compute time in seconds, robot by robot (from their choices).
     pub decide_seconds: Vec<Vec<f64>>,
     /// What each robot reported when it left; `None` for a robot that did not.

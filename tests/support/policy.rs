@@ -98,6 +98,7 @@ pub fn meta(kind: mrta_policy::contract::Kind) -> Meta {
         kind,
         tasks: Size::Dynamic,
         robots: Size::Dynamic,
+        task_graph: mrta_policy::contract::TaskGraph::Feature,
         name: "test".into(),
         description: "a test graph".into(),
         trained_on: "nothing".into(),

@@ -132,6 +132,7 @@ pub fn sinkhorn_series(paths: &[PathBuf], scenarios: usize) -> anyhow::Result<Ve
         &data::scenarios(base.preset()?, t, base.robots, VALIDATION_SEED, scenarios),
         t,
         r,
+        base.task_graph()?,
     );
     let mut out = Vec::new();
     for (path, c) in ckpts {

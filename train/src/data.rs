@@ -14,6 +14,7 @@ use mrta_common::robot::RobotBrain;
 use mrta_common::scenario::Scenario;
 use mrta_policy::contract::{Contract, Input, Kind, Size, TaskGraph};
 use mrta_policy::features::{Features, DROPPED};
+use mrta_policy::td::TdShared;
 
 /// One decision: the inputs (in [`Input::ALL`] order, batch 1, flattened) and the targets.
 #[derive(Clone, Debug)]
@@ -42,12 +43,12 @@ impl std::fmt::Debug for Recorder {
 }
 
 /// A contract of fixed sizes `tasks` x `robots` (what the features need to crop and pad).
-pub fn fixed_contract(kind: Kind, tasks: usize, robots: usize) -> Contract {
+pub fn fixed_contract(kind: Kind, tasks: usize, robots: usize, task_graph: TaskGraph) -> Contract {
     Contract {
         kind,
         tasks: Size::Fixed(tasks),
         robots: Size::Fixed(robots),
-        task_graph: TaskGraph::Feature,
+        task_graph,
         name: String::new(),
         description: String::new(),
         trained_on: String::new(),
@@ -56,10 +57,19 @@ pub fn fixed_contract(kind: Kind, tasks: usize, robots: usize) -> Contract {
 }
 
 impl Recorder {
-    pub fn new(tasks: usize, robots: usize, sink: Arc<Mutex<Vec<Sample>>>) -> Self {
+    /// `td`: where the topological graphs are shared (one per episode, for all its robots).
+    pub fn new(
+        tasks: usize,
+        robots: usize,
+        task_graph: TaskGraph,
+        td: Arc<TdShared>,
+        sink: Arc<Mutex<Vec<Sample>>>,
+    ) -> Self {
+        let mut features = Features::with_capacity(robots, tasks);
+        features.share_td(td);
         Recorder {
-            contract: fixed_contract(Kind::Incentive, tasks, robots),
-            features: Features::with_capacity(robots, tasks),
+            contract: fixed_contract(Kind::Incentive, tasks, robots, task_graph),
+            features,
             sink,
         }
     }
@@ -135,13 +145,25 @@ pub fn scenarios(
 }
 
 /// Every decision of one expert episode on each scenario, in order.
-pub fn expert_samples(scenarios: &[Scenario], tasks: usize, robots: usize) -> Vec<Sample> {
+pub fn expert_samples(
+    scenarios: &[Scenario],
+    tasks: usize,
+    robots: usize,
+    task_graph: TaskGraph,
+) -> Vec<Sample> {
     let sink = Arc::new(Mutex::new(Vec::new()));
+    let td = Arc::new(TdShared::default());
     for scenario in scenarios {
         let env = Env::new(scenario);
         let brains = (0..env.robots)
             .map(|k| {
-                let p: Box<dyn Policy> = Box::new(Recorder::new(tasks, robots, sink.clone()));
+                let p: Box<dyn Policy> = Box::new(Recorder::new(
+                    tasks,
+                    robots,
+                    task_graph,
+                    td.clone(),
+                    sink.clone(),
+                ));
                 RobotBrain::new(&env, k, p)
             })
             .collect();

@@ -13,8 +13,9 @@ use std::time::Instant;
 use candle_core::Tensor;
 use mrta_common::files::write_atomic;
 use mrta_common::preset::Preset;
+use mrta_common::topology::TdParams;
 use mrta_policy::arch::{Arch, ArchSpec, Hyper};
-use mrta_policy::contract::{Kind, Size};
+use mrta_policy::contract::{Kind, Size, TaskGraph};
 use serde::{Deserialize, Serialize};
 
 use crate::adam::Adam;
@@ -41,9 +42,30 @@ pub struct TrainConfig {
     pub lr: f64,
     /// Seed of the initial weights and of the batches.
     pub seed: u64,
+    /// The topological task graph's parameters (CAPAM-TD); `None`: the feature task graph.
+    /// Absent from the checkpoints of earlier builds, which all read the feature graph.
+    #[serde(default)]
+    pub td: Option<TdConfig>,
+}
+
+/// `mrta.td.radius` and `mrta.td.hops` of a run that reads the topological task graph.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TdConfig {
+    pub radius: f64,
+    pub hops: u32,
 }
 
 impl TrainConfig {
+    /// The task graph the policy reads.
+    pub fn task_graph(&self) -> anyhow::Result<TaskGraph> {
+        Ok(match self.td {
+            None => TaskGraph::Feature,
+            Some(td) => TaskGraph::Topological(
+                TdParams::new(td.radius, td.hops).map_err(|e| anyhow::anyhow!("td: {e}"))?,
+            ),
+        })
+    }
+
     pub fn arch(&self) -> anyhow::Result<Arch> {
         Arch::parse(&self.arch).ok_or_else(|| {
             anyhow::anyhow!(
@@ -76,6 +98,7 @@ impl TrainConfig {
             hyper: self.hyper,
             tasks: Size::Fixed(self.tasks),
             robots: Size::Fixed(self.robots as usize),
+            task_graph: self.task_graph()?,
             seed: self.seed,
         })
     }
@@ -263,15 +286,18 @@ impl Trainer {
         );
         let preset = config.preset()?;
         let (t, r) = (config.tasks, config.robots);
+        let graph = config.task_graph()?;
         let train = data::expert_samples(
             &data::scenarios(preset, t, r, 0, config.scenarios),
             t,
             r as usize,
+            graph,
         );
         let validation = data::expert_samples(
             &data::scenarios(preset, t, r, VALIDATION_SEED, config.validation),
             t,
             r as usize,
+            graph,
         );
         anyhow::ensure!(
             !train.is_empty(),
@@ -459,6 +485,13 @@ fn config_of(args: &TrainArgs) -> TrainConfig {
         batch: args.batch,
         lr: args.lr.unwrap_or(1e-3),
         seed: args.seed,
+        td: match args.task_graph {
+            crate::cli::TaskGraphArg::Feature => None,
+            crate::cli::TaskGraphArg::Topological => Some(TdConfig {
+                radius: args.td_radius,
+                hops: args.td_hops,
+            }),
+        },
     }
 }
 

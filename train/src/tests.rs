@@ -75,6 +75,7 @@ fn parity(arch: Arch, hyper: Hyper, t: usize, r: usize, seed: u64) -> f32 {
         hyper,
         tasks: Size::Fixed(t),
         robots: Size::Fixed(r),
+        task_graph: mrta_policy::contract::TaskGraph::Feature,
         seed,
     };
     let mut net = Net::new(spec).expect("net");
@@ -166,6 +167,7 @@ fn untrained_export_equals_the_writers_file() {
         },
         tasks: Size::Fixed(10),
         robots: Size::Fixed(3),
+        task_graph: mrta_policy::contract::TaskGraph::Feature,
         seed: 5,
     };
     let net = Net::new(spec).expect("net");
@@ -199,6 +201,7 @@ pub(crate) mod training {
             batch: 16,
             lr: 3e-3,
             seed: 9,
+            td: None,
         }
     }
 

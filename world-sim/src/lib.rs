@@ -208,6 +208,23 @@ impl Links {
         }
     }
 
+    /// A robot the run has declared failed shows up again (its token comes back, or a message
+    /// of its own arrives: a hung robot that woke up, a link that healed): it is fenced. Its
+    /// messages are refused, and it alone is told to stop, so it exits instead of acting on a
+    /// run that went on without it (issue 12).
+    fn fence(&self, s: &mut Shared, k: u32, how: &str) {
+        warn!("robot {k}, declared failed, {how}: fenced (told to stop)");
+        s.stats.fenced += 1;
+        let stop = Msg::Stop {
+            error: Some(format!(
+                "robot {k} was declared failed (SPEC 7.3) and the run went on without it"
+            )),
+        };
+        if let Err(e) = self.send(s, Dest::Robot(k), &stop) {
+            warn!("{e:#}");
+        }
+    }
+
     fn fail(&self, s: &mut Shared, e: anyhow::Error) {
         self.stop(s, Some(&e));
         let _ = self.signals.send(Signal::Failed(e));
@@ -335,6 +352,11 @@ impl Links {
             _ if !up && s.referee.world().is_down(k as usize) => {
                 debug!("robot {k}, failed, is gone");
             }
+            Phase::Running | Phase::Stopping
+                if up && s.referee.world().is_down(k as usize) && !s.crashing.contains(&k) =>
+            {
+                self.fence(s, k, "is back (its liveliness token)");
+            }
             Phase::Running if !up => {
                 // A crash nobody scheduled (SPEC 7.3, issue 12): the robot fails before the
                 // next decision it could make, and the run goes on without it.
@@ -412,6 +434,12 @@ impl Links {
                     s.started = Some(Instant::now());
                     self.advance(s);
                 }
+            }
+            (Phase::Running, Msg::Choice { robot, .. })
+                if s.referee.world().is_down(robot as usize) && !s.crashing.contains(&robot) =>
+            {
+                s.refuse(format_args!("a Choice of robot {robot}, which has failed"));
+                self.fence(s, robot, "sent a Choice");
             }
             (
                 Phase::Running,
@@ -575,16 +603,33 @@ pub async fn serve(
                 None => break Err(anyhow!("the zenoh session closed")),
             },
             () = &mut startup_over => {
-                let missing: Vec<String> = shared.lock().map(|s| {
-                    (0..m as usize).filter(|&k| !s.hello[k]).map(|k| k.to_string()).collect()
-                }).unwrap_or_default();
+                // Robots whose token is up but whose Hello this world could not open are
+                // named apart: a robot-node of another build (another wire version) or with
+                // another key.
+                let (mut up, mut absent) = (Vec::new(), Vec::new());
+                if let Ok(s) = shared.lock() {
+                    for k in (0..m as usize).filter(|&k| !s.hello[k]) {
+                        if s.alive[k] { up.push(k.to_string()) } else { absent.push(k.to_string()) }
+                    }
+                }
                 let refused = shared.lock().ok().and_then(|s| {
                     s.last_refusal.clone().map(|r| format!("; {} messages refused, the last: {r}", s.stats.world_refused))
                 }).unwrap_or_default();
+                let mut parts = Vec::new();
+                if !up.is_empty() {
+                    parts.push(format!(
+                        "robots {} are up (liveliness token) but sent no Hello this world-sim \
+                         could open (another wire version, or another key)",
+                        up.join(", ")
+                    ));
+                }
+                if !absent.is_empty() {
+                    parts.push(format!("robots {} never came up", absent.join(", ")));
+                }
                 break Err(fail(anyhow!(
-                    "robots {} did not come up within {startup:?} (no sealed Hello on {}{refused})",
-                    missing.join(", "),
-                    keys.world()
+                    "not every robot was ready within {startup:?} (no sealed Hello on {}): {}{refused}",
+                    keys.world(),
+                    parts.join("; ")
                 )));
             }
         }

@@ -65,6 +65,18 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if all || args.what == BenchWhat::Matching {
         println!("{}", matching::table(&matching::run(args.reps)));
     }
+    if all || args.what == BenchWhat::Topology {
+        // The operator depends on the task count only: the robots of --sizes are ignored.
+        let mut tasks: Vec<usize> = sizes.iter().map(|&(t, _)| t).collect();
+        tasks.dedup();
+        println!(
+            "{}",
+            mrta_common::topology::bench::table(&mrta_common::topology::bench::run(
+                &tasks,
+                args.reps.div_ceil(6)
+            ))
+        );
+    }
     if all || args.what == BenchWhat::Wire {
         println!("{}", wire::table(&wire::run(args.reps)));
     }

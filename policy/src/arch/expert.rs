@@ -11,7 +11,7 @@
 
 use tract_onnx::pb;
 
-use crate::contract::{Kind, Size, ROBOT_FEATURES, TASK_FEATURES};
+use crate::contract::{Kind, Size, TaskGraph, ROBOT_FEATURES, TASK_FEATURES};
 use crate::writer::{size_dim, Dim, GraphBuilder, Meta};
 
 /// The scenario constants the expert incentive needs.
@@ -81,6 +81,7 @@ pub fn build(c: &ExpertConstants, tasks: Size, robots: Size) -> pb::ModelProto {
         kind: Kind::Incentive,
         tasks,
         robots,
+        task_graph: TaskGraph::Feature,
         name: "expert-incentive".into(),
         description: format!(
             "the expert incentive of SPEC 4.1 (BiG-MRTA) written as a graph, for max_range {}, \

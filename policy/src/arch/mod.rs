@@ -13,7 +13,7 @@ pub mod ops;
 use serde::{Deserialize, Serialize};
 use tract_onnx::pb;
 
-use crate::contract::Size;
+use crate::contract::{Size, TaskGraph};
 
 /// The hyperparameters of every learned architecture.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -106,6 +106,8 @@ pub struct ArchSpec {
     pub hyper: Hyper,
     pub tasks: Size,
     pub robots: Size,
+    /// The task graph the network reads (`mrta.task_graph`).
+    pub task_graph: TaskGraph,
     /// Seed of the random initial weights.
     pub seed: u64,
 }

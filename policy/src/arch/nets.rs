@@ -101,6 +101,7 @@ fn build_on(mut b: GraphBuilder, spec: &ArchSpec) -> Result<pb::ModelProto, Stri
         kind,
         tasks: spec.tasks,
         robots: spec.robots,
+        task_graph: spec.task_graph,
         name,
         description: format!(
             "untrained {} architecture, random weights from seed {}: to be trained, not a \

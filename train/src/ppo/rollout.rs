@@ -13,6 +13,7 @@ use mrta_common::robot::RobotBrain;
 use mrta_policy::contract::{Contract, Input, Kind};
 use mrta_policy::features::Features;
 use mrta_policy::onnx_policy::{lognormal, MaskedSoftmax};
+use mrta_policy::td::TdShared;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
@@ -291,11 +292,14 @@ pub fn rollouts(
         let env = Env::new(&scenario);
         let sink = Arc::new(Mutex::new(Vec::new()));
         let draw_seed = mix(ppo.seed, scenario_seed, 0x50_50_4F);
+        let td = Arc::new(TdShared::default());
         let brains = (0..env.robots)
             .map(|k| {
+                let mut features = Features::with_capacity(r, t);
+                features.share_td(td.clone());
                 let p: Box<dyn Policy> = Box::new(Actor {
-                    contract: fixed_contract(net.kind, t, r),
-                    features: Features::with_capacity(r, t),
+                    contract: fixed_contract(net.kind, t, r, net.spec.task_graph),
+                    features,
                     net: shared.clone(),
                     sink: sink.clone(),
                     rng: StableRng::new(draw_seed, Stream::Robot(k)),

@@ -1,0 +1,105 @@
+//! `mrta analyze topology`: CAPAM-TD's topological task graph of a scenario, as a file other
+//! tools can check (docs/policy-contract.md, "The topological task graph").
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use mrta_common::files::{read_scenario, write_atomic};
+use mrta_common::measure::timed;
+use mrta_common::topology::{
+    normalise, TaskFacts, TdParams, TopoGraph, DEFAULT_HOPS, DEFAULT_RADIUS,
+};
+
+#[derive(Debug, Args)]
+pub struct TopologyArgs {
+    /// The scenario: every task of it is in the graph, as at t = 0 with all released.
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Tasks closer than this (normalised points) are neighbours (`mrta.td.radius`).
+    #[arg(long, default_value_t = DEFAULT_RADIUS)]
+    pub radius: f64,
+    /// A task's sub-cloud: the tasks within this many hops (`mrta.td.hops`).
+    #[arg(long, default_value_t = DEFAULT_HOPS)]
+    pub hops: u32,
+    /// The JSON file to write: `{"format": "mrta-td/1", "radius", "hops", "diagrams",
+    /// "task_graph"}` (diagrams per task as [birth, death] pairs; task_graph N x N).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Writes the file; returns the graph.
+pub fn run(a: &TopologyArgs) -> anyhow::Result<TopoGraph> {
+    let params =
+        TdParams::new(a.radius, a.hops).map_err(|e| anyhow::anyhow!("--radius/--hops: {e}"))?;
+    let scenario = read_scenario(&a.scenario)?;
+    let facts: Vec<TaskFacts> = scenario
+        .tasks
+        .iter()
+        .map(|t| TaskFacts {
+            x: t.x,
+            y: t.y,
+            deadline: t.deadline,
+            demand: t.demand,
+        })
+        .collect();
+    let (g, seconds) = timed(|| TopoGraph::compute(&normalise(&facts), params));
+    write_atomic(&a.out, to_json(&g)).with_context(|| format!("writing {}", a.out.display()))?;
+    let pairs: usize = g.diagrams.iter().map(Vec::len).sum();
+    eprintln!(
+        "{} tasks: {} diagram pairs, {} graph entries, computed in {:.1} ms; wrote {}",
+        g.len(),
+        pairs,
+        g.entries(),
+        seconds * 1e3,
+        a.out.display()
+    );
+    Ok(g)
+}
+
+/// The `mrta-td/1` document (numbers as Rust prints f64: shortest round-trip form).
+pub fn to_json(g: &TopoGraph) -> String {
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        "{{\"format\":\"mrta-td/1\",\"radius\":{},\"hops\":{},\"diagrams\":[",
+        json_num(g.params.radius),
+        g.params.hops
+    );
+    for (i, d) in g.diagrams.iter().enumerate() {
+        s.push_str(if i == 0 { "[" } else { ",[" });
+        for (k, p) in d.iter().enumerate() {
+            let _ = write!(
+                s,
+                "{}[{},{}]",
+                if k == 0 { "" } else { "," },
+                json_num(p[0]),
+                json_num(p[1])
+            );
+        }
+        s.push(']');
+    }
+    s.push_str("],\"task_graph\":[");
+    let n = g.len();
+    for i in 0..n {
+        s.push_str(if i == 0 { "[" } else { ",\n[" });
+        for j in 0..n {
+            if j > 0 {
+                s.push(',');
+            }
+            s.push_str(&json_num(g.weight(i, j)));
+        }
+        s.push(']');
+    }
+    s.push_str("]}\n");
+    s
+}
+
+fn json_num(v: f64) -> String {
+    if v == 0.0 {
+        "0".to_string()
+    } else {
+        format!("{v:?}")
+    }
+}
