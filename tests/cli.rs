@@ -825,3 +825,80 @@ fn failures_run_on_both_engines_and_are_listed_in_the_result() {
         local
     );
 }
+
+/// `mrta analyze topology`: the operator of a scenario as `mrta-td/1` JSON, the same numbers
+/// as the library computes; bad parameters are refused and leave no file.
+#[test]
+fn analyze_topology_writes_the_operator_of_every_task() {
+    use mrta_common::topology::{normalise, TaskFacts, TdParams, TopoGraph};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scenario = dir.path().join("s.json");
+    let out = dir.path().join("td.json");
+    let (s, o) = (
+        scenario.to_str().expect("utf-8"),
+        out.to_str().expect("utf-8"),
+    );
+    support::ok(
+        &support::mrta_bounded(&[
+            "generate", "--preset", "capamtd", "--tasks", "60", "--seed", "3", "--out", s,
+        ]),
+        "generate",
+    );
+    support::ok(
+        &support::mrta_bounded(&[
+            "analyze",
+            "topology",
+            "--scenario",
+            s,
+            "--hops",
+            "1",
+            "--out",
+            o,
+        ]),
+        "analyze topology",
+    );
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).expect("written")).expect("JSON");
+    assert_eq!(doc["format"], "mrta-td/1");
+    assert_eq!(doc["radius"], 0.3);
+    assert_eq!(doc["hops"], 1);
+    let sc = mrta_common::files::read_scenario(&scenario).expect("scenario");
+    let g = TopoGraph::compute(
+        &normalise(&TaskFacts::of_tasks(&sc.tasks)),
+        TdParams::new(0.3, 1).expect("valid"),
+    );
+    let diagrams = doc["diagrams"].as_array().expect("diagrams");
+    let graph = doc["task_graph"].as_array().expect("task_graph");
+    assert_eq!((diagrams.len(), graph.len()), (60, 60));
+    for i in 0..60 {
+        let d = diagrams[i].as_array().expect("a diagram");
+        assert_eq!(d.len(), g.diagrams[i].len());
+        for (p, q) in d.iter().zip(&g.diagrams[i]) {
+            assert_eq!(p[0].as_f64(), Some(q[0]));
+            assert_eq!(p[1].as_f64(), Some(q[1]));
+        }
+        let row = graph[i].as_array().expect("a row");
+        assert_eq!(row.len(), 60);
+        for (j, v) in row.iter().enumerate() {
+            assert_eq!(v.as_f64(), Some(g.weight(i, j)), "task_graph[{i}][{j}]");
+        }
+    }
+    assert!(g.entries() > 0);
+    let bad = dir.path().join("bad.json");
+    let refused = support::mrta_bounded(&[
+        "analyze",
+        "topology",
+        "--scenario",
+        s,
+        "--radius=-1",
+        "--out",
+        bad.to_str().expect("utf-8"),
+    ]);
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("radius must be a finite number > 0"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    assert!(!bad.exists(), "no file after a refusal");
+}

@@ -47,6 +47,7 @@
 use std::collections::HashMap;
 
 use crate::matching::{Bigraph, Matcher};
+use crate::scenario::TaskSpec;
 
 /// `mrta.td.radius` when the file does not say: the authors' code.
 pub const DEFAULT_RADIUS: f64 = 0.3;
@@ -98,6 +99,21 @@ pub struct TaskFacts {
     pub y: f64,
     pub deadline: f64,
     pub demand: u32,
+}
+
+impl TaskFacts {
+    /// The facts of a scenario's tasks, in task order (every task, released online or not).
+    pub fn of_tasks(tasks: &[TaskSpec]) -> Vec<TaskFacts> {
+        tasks
+            .iter()
+            .map(|t| TaskFacts {
+                x: t.x,
+                y: t.y,
+                deadline: t.deadline,
+                demand: t.demand,
+            })
+            .collect()
+    }
 }
 
 /// Step 1: `(x / X, y / Y, deadline / A, demand / W)` with X, Y, A, W the largest x, y,

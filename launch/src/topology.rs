@@ -34,16 +34,7 @@ pub fn run(a: &TopologyArgs) -> anyhow::Result<TopoGraph> {
     let params =
         TdParams::new(a.radius, a.hops).map_err(|e| anyhow::anyhow!("--radius/--hops: {e}"))?;
     let scenario = read_scenario(&a.scenario)?;
-    let facts: Vec<TaskFacts> = scenario
-        .tasks
-        .iter()
-        .map(|t| TaskFacts {
-            x: t.x,
-            y: t.y,
-            deadline: t.deadline,
-            demand: t.demand,
-        })
-        .collect();
+    let facts = TaskFacts::of_tasks(&scenario.tasks);
     let (g, seconds) = timed(|| TopoGraph::compute(&normalise(&facts), params));
     write_atomic(&a.out, to_json(&g)).with_context(|| format!("writing {}", a.out.display()))?;
     let pairs: usize = g.diagrams.iter().map(Vec::len).sum();

@@ -28,18 +28,9 @@ pub struct TopologyRow {
 }
 
 fn facts(tasks: usize, seed: u64) -> Vec<[f64; 4]> {
-    let s = Preset::Capamtd.generate(tasks, 2, seed);
-    let f: Vec<TaskFacts> = s
-        .tasks
-        .iter()
-        .map(|t| TaskFacts {
-            x: t.x,
-            y: t.y,
-            deadline: t.deadline,
-            demand: t.demand,
-        })
-        .collect();
-    normalise(&f)
+    normalise(&TaskFacts::of_tasks(
+        &Preset::Capamtd.generate(tasks, 2, seed).tasks,
+    ))
 }
 
 /// `scenarios` scenarios per task count (seeds 0..).
