@@ -206,99 +206,99 @@ fn garbage() -> Vec<Vec<u8>> {
     ]
 }
 
+/// Garbage on every key of the run (truncated, foreign-version, unsealed and mis-sealed
+/// messages, and a choice for no event), sent at an exact point: while the world holds event 20
+/// (the hidden drill hold), from the test's own zenoh client of the run's router. Nothing
+/// crashes, nothing is applied: once the hold ends (a robot killed, as the exact-kill drill
+/// does) the run goes on, and its result replays on the local engine bit for bit.
 #[test]
 fn malformed_and_foreign_version_messages_on_the_run_keys_crash_nothing() {
-    // Large enough (limited range: calls and replies at most events) that the run lasts seconds
-    // after its processes are up, far longer than sending the garbage takes; the test checks
-    // that the run was still under way when the garbage went out.
-    let scenario = Preset::Capamtd.generate(500, 60, 8);
+    use mrta_launch::swarm::{HoldHook, Victim};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let scenario = Preset::Capamtd.generate(100, 10, 8);
     let robots = scenario.robots.count;
     let run_id = unique_run_id("garbage");
     let port = free_port().expect("port");
-    let opts = options(&run_id, port);
-    let swarm = {
-        let scenario = scenario.clone();
-        std::thread::spawn(move || run_swarm(&scenario, "expert", 8, &opts))
+    let sent = Arc::new(AtomicBool::new(false));
+    let hook = {
+        let (run_id, sent) = (run_id.clone(), sent.clone());
+        move |event: u64| {
+            assert_eq!(event, 20);
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(1)
+                .enable_all()
+                .build()
+                .expect("runtime");
+            let world_up = rt.block_on(async {
+                let mut config = zenoh::Config::default();
+                config.insert_json5("mode", "\"client\"").expect("mode");
+                config
+                    .insert_json5("scouting/multicast/enabled", "false")
+                    .expect("scouting");
+                config
+                    .insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+                    .expect("endpoint");
+                let session = zenoh::open(config).await.expect("test session");
+                let mut keys: Vec<String> = (0..robots)
+                    .map(|k| format!("mrta/{run_id}/robot/{k}"))
+                    .collect();
+                keys.push(format!("mrta/{run_id}/world"));
+                let choice = wire::encode(
+                    &outsider(),
+                    &Msg::Choice {
+                        index: u64::MAX,
+                        robot: 0,
+                        action: Action::Retire,
+                        seconds: 0.0,
+                        fallback: false,
+                    },
+                );
+                for key in &keys {
+                    for bytes in garbage() {
+                        session.put(key.clone(), bytes).await.expect("put garbage");
+                    }
+                }
+                session
+                    .put(format!("mrta/{run_id}/world"), choice)
+                    .await
+                    .expect("put a choice of no event");
+                // A moment for the garbage to arrive while the world still holds the event.
+                tokio::time::sleep(Duration::from_millis(300)).await;
+                let world = session
+                    .liveliness()
+                    .get(format!("mrta/{run_id}/alive/world"))
+                    .await
+                    .expect("liveliness query");
+                let mut found = false;
+                while let Ok(reply) = world.recv_async().await {
+                    found |= reply.result().is_ok();
+                }
+                let _ = session.close().await;
+                found
+            });
+            sent.store(world_up, Ordering::SeqCst);
+        }
     };
-
-    // The test's own zenoh client of the run's router.
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .expect("runtime");
-    let still_running = rt.block_on(async {
-        let mut config = zenoh::Config::default();
-        config.insert_json5("mode", "\"client\"").expect("mode");
-        config
-            .insert_json5("scouting/multicast/enabled", "false")
-            .expect("scouting");
-        config
-            .insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
-            .expect("endpoint");
-        config
-            .insert_json5("connect/timeout_ms", "20000")
-            .expect("retry");
-        let session = zenoh::open(config).await.expect("test session");
-        // Wait (bounded) until the world and every robot are up: the run is under way.
-        let alive = session
-            .liveliness()
-            .declare_subscriber(format!("mrta/{run_id}/alive/**"))
-            .history(true)
-            .await
-            .expect("liveliness subscriber");
-        let mut seen = std::collections::BTreeSet::new();
-        while seen.len() < robots as usize + 1 {
-            let sample = tokio::time::timeout(Duration::from_secs(60), alive.recv_async())
-                .await
-                .expect("the run's processes come up")
-                .expect("liveliness sample");
-            seen.insert(sample.key_expr().as_str().to_string());
-        }
-        let mut keys: Vec<String> = (0..robots)
-            .map(|k| format!("mrta/{run_id}/robot/{k}"))
-            .collect();
-        keys.push(format!("mrta/{run_id}/world"));
-        let choice = wire::encode(
-            &outsider(),
-            &Msg::Choice {
-                index: u64::MAX,
-                robot: 0,
-                action: Action::Retire,
-                seconds: 0.0,
-                fallback: false,
-            },
-        );
-        for key in &keys {
-            for bytes in garbage() {
-                session.put(key.clone(), bytes).await.expect("put garbage");
-            }
-        }
-        session
-            .put(format!("mrta/{run_id}/world"), choice)
-            .await
-            .expect("put a choice of no event");
-        // Still running after the garbage went out: otherwise this test proved nothing.
-        let world = session
-            .liveliness()
-            .get(format!("mrta/{run_id}/alive/world"))
-            .await
-            .expect("liveliness query");
-        let mut found = false;
-        while let Ok(reply) = world.recv_async().await {
-            found |= reply.result().is_ok();
-        }
-        let _ = session.close().await;
-        found
-    });
-    let run = swarm
-        .join()
-        .expect("swarm thread")
-        .expect("the run finishes");
-    assert!(still_running, "the run ended before the garbage was sent");
-    let policy = BuiltinPolicy::parse("expert").expect("policy");
-    let (local, _) = mrta_launch::run::run_local(&scenario, policy, 8);
-    assert_same_log(&run.result.decisions, &local.decisions, "after garbage");
+    let opts = SwarmOptions {
+        kill_at_hold: Some((20, Victim::Robot(3))),
+        at_hold: Some(HoldHook(Arc::new(hook))),
+        ..options(&run_id, port)
+    };
+    let run = run_swarm(&scenario, "expert", 8, &opts).expect("the run finishes");
+    assert!(
+        sent.load(Ordering::SeqCst),
+        "the garbage went out while the world held event 20, and the world was up"
+    );
+    assert!(
+        run.stats.world_refused > 0,
+        "the world refused the garbage on its key: {:?}",
+        run.stats.world_refused
+    );
+    let f: Vec<_> = run.result.failures.iter().collect();
+    assert_eq!(f.len(), 1, "{f:?}");
+    assert_eq!(f[0].robot, 3);
+    replays_on_the_local_engine(&scenario, &run.result, 8, "after garbage");
     assert_eq!(
         processes_with(&run_id),
         Vec::<u32>::new(),

@@ -46,6 +46,9 @@ pub struct SwarmOptions {
     /// Failure drill for tests, exact: the world holds event `.0` once it is started and this
     /// process SIGKILLs `.1` (its decider, a holder it calls, or a robot), then the run goes on.
     pub kill_at_hold: Option<(u64, Victim)>,
+    /// With `kill_at_hold`: called (on its own thread, waited for) once the world holds the
+    /// event and before the victim is killed, so a test acts at an exact point of the run.
+    pub at_hold: Option<HoldHook>,
     /// Failure drill for tests: SIGSTOP robot `.0` once the world reports `.1` events done (a
     /// hung robot: its link stays open, and only the lease tells).
     pub stop_robot_at: Option<(u32, u64)>,
@@ -78,6 +81,7 @@ impl Default for SwarmOptions {
             kill_world_at: None,
             stop_robot_at: None,
             kill_at_hold: None,
+            at_hold: None,
             wake_failed: false,
             sampling: Sampling::default(),
             max_message_size: None,
@@ -144,6 +148,17 @@ struct TempDir(PathBuf);
 impl Drop for TempDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// What a test does while the world holds an event (`SwarmOptions::at_hold`): given the held
+/// event's index.
+#[derive(Clone)]
+pub struct HoldHook(pub std::sync::Arc<dyn Fn(u64) + Send + Sync>);
+
+impl std::fmt::Debug for HoldHook {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("HoldHook")
     }
 }
 
@@ -424,7 +439,13 @@ impl Launch {
                                 eprint!("\r  events {events}, simulated time {time:.1} s   ");
                             }
                         }
-                        Ok(Status::Held { decider, holders, .. }) => {
+                        Ok(Status::Held { event, decider, holders }) => {
+                            if let Some(hook) = &self.opts.at_hold {
+                                // On a thread of its own (the hook may run a runtime), waited
+                                // for: the world stays at this event meanwhile.
+                                let hook = hook.0.clone();
+                                let _ = std::thread::spawn(move || hook(event)).join();
+                            }
                             let victim = match self.opts.kill_at_hold.map(|(_, v)| v) {
                                 Some(Victim::Decider) => Some(decider),
                                 // The first holder called, or (none called) another robot.
