@@ -625,7 +625,7 @@ impl Wasserstein {
         if self.graph.num_edges() == 0 {
             return base;
         }
-        self.matcher.solve(&self.graph);
+        self.matcher.solve_from_zero(&self.graph);
         (base - self.matcher.total(&self.graph)).max(0.0)
     }
 }

@@ -619,6 +619,13 @@ impl Matcher {
         self.assign_from_zero(g)
     }
 
+    /// Solves max weight matching from zero prices, without the price guess (for graphs whose
+    /// rows are not alike robots, where the guess finds no families and only costs time).
+    pub fn solve_from_zero(&mut self, g: &Bigraph) -> &[Option<usize>] {
+        self.reserve(g.rows(), g.cols());
+        self.assign_from_zero(g)
+    }
+
     /// Places every row from the column potentials in `self.cols`; returns whether the result
     /// is optimal. It is unless a column with a potential `< 0` (a price) is left free: the
     /// potential of a free column must be 0.
