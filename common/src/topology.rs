@@ -59,7 +59,7 @@ pub const MAX_EDGE: f64 = 1.0;
 pub const MAX_HOPS: u32 = 64;
 
 /// The operator's two parameters.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TdParams {
     /// Tasks closer than this (normalised points) are neighbours.
     pub radius: f64,
@@ -156,6 +156,14 @@ pub fn dist(p: &[f64; 4], q: &[f64; 4]) -> f64 {
     s.sqrt()
 }
 
+/// All pairwise distances, `d[i * n + j]`.
+pub fn distances(points: &[[f64; 4]]) -> Vec<f64> {
+    let n = points.len();
+    (0..n * n)
+        .map(|k| dist(&points[k / n], &points[k % n]))
+        .collect()
+}
+
 /// The operator over a set of tasks: their diagrams and the sparse symmetric task graph.
 #[derive(Clone, Debug)]
 pub struct TopoGraph {
@@ -173,23 +181,9 @@ impl TopoGraph {
     /// Computes the operator over these normalised points (step 1's output).
     pub fn compute(points: &[[f64; 4]], params: TdParams) -> Self {
         let n = points.len();
-        let d: Vec<f64> = (0..n * n)
-            .map(|k| dist(&points[k / n], &points[k % n]))
-            .collect();
+        let d = distances(points);
         let subclouds = subclouds(&d, n, params);
-        let mut ph = Persistence::default();
-        let mut dm = Vec::new();
-        let diagrams: Vec<Vec<Pair>> = subclouds
-            .iter()
-            .map(|s| {
-                dm.clear();
-                for &a in s {
-                    let row = &d[a as usize * n..(a as usize + 1) * n];
-                    dm.extend(s.iter().map(|&b| row[b as usize]));
-                }
-                ph.diagram(&dm, s.len())
-            })
-            .collect();
+        let diagrams = diagrams(&d, n, &subclouds);
         let mut w = Wasserstein::default();
         let mut row_start = Vec::with_capacity(n + 1);
         let mut cols = Vec::new();
@@ -293,6 +287,23 @@ pub fn subclouds(d: &[f64], n: usize, params: TdParams) -> Vec<Vec<u32>> {
             }
             s.sort_unstable();
             s
+        })
+        .collect()
+}
+
+/// Step 4 for every sub-cloud: its diagram, from the distances `d` of all `n` points.
+pub fn diagrams(d: &[f64], n: usize, subclouds: &[Vec<u32>]) -> Vec<Vec<Pair>> {
+    let mut ph = Persistence::default();
+    let mut dm = Vec::new();
+    subclouds
+        .iter()
+        .map(|s| {
+            dm.clear();
+            for &a in s {
+                let row = &d[a as usize * n..(a as usize + 1) * n];
+                dm.extend(s.iter().map(|&b| row[b as usize]));
+            }
+            ph.diagram(&dm, s.len())
         })
         .collect()
 }
@@ -600,7 +611,8 @@ impl Wasserstein {
     }
 
     /// W without cancelling common pairs: the plain reduction to a matching (tests).
-    pub fn distance_uncancelled(&mut self, a: &[Pair], b: &[Pair]) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn distance_uncancelled(&mut self, a: &[Pair], b: &[Pair]) -> f64 {
         self.only_a.clear();
         self.only_a.extend_from_slice(a);
         self.only_b.clear();
@@ -628,33 +640,6 @@ impl Wasserstein {
         self.matcher.solve_from_zero(&self.graph);
         (base - self.matcher.total(&self.graph)).max(0.0)
     }
-}
-
-/// The augmented assignment W is usually computed as (pairs x pairs plus a diagonal copy of
-/// each), by brute force over the matchings of the smaller side: the tests' reference.
-pub fn wasserstein_brute_force(a: &[Pair], b: &[Pair]) -> f64 {
-    fn go(a: &[Pair], b: &[Pair], used: &mut Vec<bool>) -> f64 {
-        let Some((p, rest)) = a.split_first() else {
-            return b
-                .iter()
-                .zip(used.iter())
-                .filter(|(_, &u)| !u)
-                .map(|(q, _)| diag(q))
-                .sum();
-        };
-        let mut best = diag(p) + go(rest, b, used);
-        for k in 0..b.len() {
-            if !used[k] {
-                used[k] = true;
-                let q = b[k];
-                let c = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
-                best = best.min(c + go(rest, b, used));
-                used[k] = false;
-            }
-        }
-        best
-    }
-    go(a, b, &mut vec![false; b.len()])
 }
 
 pub mod bench;

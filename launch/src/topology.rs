@@ -1,7 +1,6 @@
 //! `mrta analyze topology`: CAPAM-TD's topological task graph of a scenario, as a file other
 //! tools can check (docs/policy-contract.md, "The topological task graph").
 
-use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -49,48 +48,26 @@ pub fn run(a: &TopologyArgs) -> anyhow::Result<TopoGraph> {
     Ok(g)
 }
 
-/// The `mrta-td/1` document (numbers as Rust prints f64: shortest round-trip form).
-pub fn to_json(g: &TopoGraph) -> String {
-    let mut s = String::new();
-    let _ = write!(
-        s,
-        "{{\"format\":\"mrta-td/1\",\"radius\":{},\"hops\":{},\"diagrams\":[",
-        json_num(g.params.radius),
-        g.params.hops
-    );
-    for (i, d) in g.diagrams.iter().enumerate() {
-        s.push_str(if i == 0 { "[" } else { ",[" });
-        for (k, p) in d.iter().enumerate() {
-            let _ = write!(
-                s,
-                "{}[{},{}]",
-                if k == 0 { "" } else { "," },
-                json_num(p[0]),
-                json_num(p[1])
-            );
-        }
-        s.push(']');
-    }
-    s.push_str("],\"task_graph\":[");
-    let n = g.len();
-    for i in 0..n {
-        s.push_str(if i == 0 { "[" } else { ",\n[" });
-        for j in 0..n {
-            if j > 0 {
-                s.push(',');
-            }
-            s.push_str(&json_num(g.weight(i, j)));
-        }
-        s.push(']');
-    }
-    s.push_str("]}\n");
-    s
+/// The `mrta-td/1` document.
+#[derive(serde::Serialize)]
+struct TdDocument<'a> {
+    format: &'static str,
+    radius: f64,
+    hops: u32,
+    diagrams: &'a [Vec<[f64; 2]>],
+    task_graph: Vec<Vec<f64>>,
 }
 
-fn json_num(v: f64) -> String {
-    if v == 0.0 {
-        "0".to_string()
-    } else {
-        format!("{v:?}")
-    }
+pub fn to_json(g: &TopoGraph) -> String {
+    let n = g.len();
+    let doc = TdDocument {
+        format: "mrta-td/1",
+        radius: g.params.radius,
+        hops: g.params.hops,
+        diagrams: &g.diagrams,
+        task_graph: (0..n)
+            .map(|i| (0..n).map(|j| g.weight(i, j)).collect())
+            .collect(),
+    };
+    serde_json::to_string(&doc).expect("numbers and strings serialise") + "\n"
 }

@@ -47,6 +47,51 @@ fn parse_size(s: &str) -> Result<Size, String> {
     }
 }
 
+/// `--task-graph`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TaskGraphKind {
+    Feature,
+    Topological,
+}
+
+/// The task graph a network reads (`mrta policy write`, `mrta train`).
+#[derive(Debug, Clone, Args)]
+pub struct TaskGraphArgs {
+    /// The task graph the network reads: `feature` (1 / (1 + |f_i - f_j|)), or `topological`
+    /// (CAPAM-TD: persistence diagrams of each task's neighbourhood; docs/policy-contract.md).
+    #[arg(long, value_enum, default_value_t = TaskGraphKind::Feature)]
+    pub task_graph: TaskGraphKind,
+    /// Topological task graph: the neighbour radius (`mrta.td.radius`).
+    #[arg(long, default_value_t = mrta_common::topology::DEFAULT_RADIUS)]
+    pub td_radius: f64,
+    /// Topological task graph: the hops of a neighbourhood (`mrta.td.hops`).
+    #[arg(long, default_value_t = mrta_common::topology::DEFAULT_HOPS)]
+    pub td_hops: u32,
+}
+
+impl Default for TaskGraphArgs {
+    fn default() -> Self {
+        TaskGraphArgs {
+            task_graph: TaskGraphKind::Feature,
+            td_radius: mrta_common::topology::DEFAULT_RADIUS,
+            td_hops: mrta_common::topology::DEFAULT_HOPS,
+        }
+    }
+}
+
+impl TaskGraphArgs {
+    /// The task graph these flags say, its parameters checked.
+    pub fn task_graph(&self) -> anyhow::Result<crate::contract::TaskGraph> {
+        Ok(match self.task_graph {
+            TaskGraphKind::Feature => crate::contract::TaskGraph::Feature,
+            TaskGraphKind::Topological => crate::contract::TaskGraph::Topological(
+                mrta_common::topology::TdParams::new(self.td_radius, self.td_hops)
+                    .map_err(|e| anyhow::anyhow!("--td-radius/--td-hops: {e}"))?,
+            ),
+        })
+    }
+}
+
 #[derive(Debug, Args)]
 pub struct WriteArgs {
     /// `bigcam` (incentive), `capam` or `mlp` (direct): random weights from --seed, to be
@@ -78,16 +123,8 @@ pub struct WriteArgs {
     /// Attention heads [default: 8].
     #[arg(long)]
     pub heads: Option<usize>,
-    /// The task graph the network reads: `feature`, or `topological` (CAPAM-TD's operator,
-    /// with --td-radius and --td-hops; docs/policy-contract.md).
-    #[arg(long, default_value = "feature", value_parser = ["feature", "topological"])]
-    pub task_graph: String,
-    /// Topological task graph: the neighbour radius.
-    #[arg(long, default_value_t = mrta_common::topology::DEFAULT_RADIUS)]
-    pub td_radius: f64,
-    /// Topological task graph: the hops of a neighbourhood.
-    #[arg(long, default_value_t = mrta_common::topology::DEFAULT_HOPS)]
-    pub td_hops: u32,
+    #[command(flatten)]
+    pub graph: TaskGraphArgs,
     /// expert-incentive: take max_range, speed and alpha from this scenario file.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
@@ -166,13 +203,7 @@ impl WriteArgs {
             hyper,
             tasks: self.tasks,
             robots: self.robots,
-            task_graph: match self.task_graph.as_str() {
-                "topological" => crate::contract::TaskGraph::Topological(
-                    mrta_common::topology::TdParams::new(self.td_radius, self.td_hops)
-                        .map_err(|e| anyhow::anyhow!("--td-radius/--td-hops: {e}"))?,
-                ),
-                _ => crate::contract::TaskGraph::Feature,
-            },
+            task_graph: self.graph.task_graph()?,
             seed: self.seed,
         }))
     }

@@ -95,17 +95,9 @@ pub struct TrainArgs {
     /// Encoder layers (papers: 2 to 3).
     #[arg(long, default_value_t = Hyper::PAPER.layers)]
     pub layers: usize,
-    /// The task graph the policy reads: `feature` (1 / (1 + |f_i - f_j|)), or `topological`
-    /// (CAPAM-TD: persistence diagrams of each task's neighbourhood; docs/policy-contract.md).
-    /// A new imitation run only; --init and --resume keep theirs.
-    #[arg(long, value_enum, default_value_t = TaskGraphArg::Feature)]
-    pub task_graph: TaskGraphArg,
-    /// Topological task graph: the neighbour radius (`mrta.td.radius`).
-    #[arg(long, default_value_t = mrta_common::topology::DEFAULT_RADIUS)]
-    pub td_radius: f64,
-    /// Topological task graph: the hops of a neighbourhood (`mrta.td.hops`).
-    #[arg(long, default_value_t = mrta_common::topology::DEFAULT_HOPS)]
-    pub td_hops: u32,
+    /// The task graph (a new imitation run only; --init and --resume keep theirs).
+    #[command(flatten)]
+    pub graph: mrta_policy::cli::TaskGraphArgs,
     /// A curve point (validation) every N steps.
     #[arg(long, default_value_t = 50)]
     pub log_every: u64,
@@ -137,13 +129,6 @@ pub struct TrainArgs {
     /// PPO: weight of the entropy bonus.
     #[arg(long, default_value_t = 0.01)]
     pub entropy: f64,
-}
-
-/// `--task-graph`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum TaskGraphArg {
-    Feature,
-    Topological,
 }
 
 /// `mrta train`.

@@ -45,14 +45,7 @@ pub struct TrainConfig {
     /// The topological task graph's parameters (CAPAM-TD); `None`: the feature task graph.
     /// Absent from the checkpoints of earlier builds, which all read the feature graph.
     #[serde(default)]
-    pub td: Option<TdConfig>,
-}
-
-/// `mrta.td.radius` and `mrta.td.hops` of a run that reads the topological task graph.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TdConfig {
-    pub radius: f64,
-    pub hops: u32,
+    pub td: Option<TdParams>,
 }
 
 impl TrainConfig {
@@ -60,6 +53,7 @@ impl TrainConfig {
     pub fn task_graph(&self) -> anyhow::Result<TaskGraph> {
         Ok(match self.td {
             None => TaskGraph::Feature,
+            // Checked again: a checkpoint is a file that may have been edited.
             Some(td) => TaskGraph::Topological(
                 TdParams::new(td.radius, td.hops).map_err(|e| anyhow::anyhow!("td: {e}"))?,
             ),
@@ -485,11 +479,11 @@ fn config_of(args: &TrainArgs) -> TrainConfig {
         batch: args.batch,
         lr: args.lr.unwrap_or(1e-3),
         seed: args.seed,
-        td: match args.task_graph {
-            crate::cli::TaskGraphArg::Feature => None,
-            crate::cli::TaskGraphArg::Topological => Some(TdConfig {
-                radius: args.td_radius,
-                hops: args.td_hops,
+        td: match args.graph.task_graph {
+            mrta_policy::cli::TaskGraphKind::Feature => None,
+            mrta_policy::cli::TaskGraphKind::Topological => Some(TdParams {
+                radius: args.graph.td_radius,
+                hops: args.graph.td_hops,
             }),
         },
     }

@@ -2,7 +2,9 @@
 //! topology`): generated capamtd scenarios, by task count, the whole operator and its two
 //! stages. The clock is `measure`'s; nothing here is on a decision's path.
 
-use super::{dist, normalise, subclouds, Persistence, TaskFacts, TdParams, TopoGraph, Wasserstein};
+use super::{
+    diagrams, distances, normalise, subclouds, TaskFacts, TdParams, TopoGraph, Wasserstein,
+};
 use crate::measure::{median, timed};
 use crate::preset::Preset;
 
@@ -47,23 +49,9 @@ pub fn run(sizes: &[usize], scenarios: usize) -> Vec<TopologyRow> {
                 let (_, t) = timed(|| TopoGraph::compute(&points, params));
                 total.push(t * 1e3);
                 // The stages, as `compute` runs them.
-                let d: Vec<f64> = (0..n * n)
-                    .map(|k| dist(&points[k / n], &points[k % n]))
-                    .collect();
+                let d = distances(&points);
                 let subs = subclouds(&d, n, params);
-                let mut ph = Persistence::default();
-                let (diagrams, t) = timed(|| {
-                    subs.iter()
-                        .map(|s| {
-                            let dm: Vec<f64> = s
-                                .iter()
-                                .flat_map(|&a| s.iter().map(move |&b| (a, b)))
-                                .map(|(a, b)| d[a as usize * n + b as usize])
-                                .collect();
-                            ph.diagram(&dm, s.len())
-                        })
-                        .collect::<Vec<_>>()
-                });
+                let (diagrams, t) = timed(|| diagrams(&d, n, &subs));
                 ph_t.push(t * 1e3);
                 let mut w = Wasserstein::default();
                 let mut count = 0;

@@ -1,4 +1,31 @@
 use super::*;
+
+/// The augmented assignment W is usually computed as (pairs x pairs plus a diagonal copy of
+/// each), by brute force over the matchings of the smaller side: the tests' reference.
+fn wasserstein_brute_force(a: &[Pair], b: &[Pair]) -> f64 {
+    fn go(a: &[Pair], b: &[Pair], used: &mut Vec<bool>) -> f64 {
+        let Some((p, rest)) = a.split_first() else {
+            return b
+                .iter()
+                .zip(used.iter())
+                .filter(|(_, &u)| !u)
+                .map(|(q, _)| diag(q))
+                .sum();
+        };
+        let mut best = diag(p) + go(rest, b, used);
+        for k in 0..b.len() {
+            if !used[k] {
+                used[k] = true;
+                let q = b[k];
+                let c = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
+                best = best.min(c + go(rest, b, used));
+                used[k] = false;
+            }
+        }
+        best
+    }
+    go(a, b, &mut vec![false; b.len()])
+}
 use crate::rng::SplitMix64;
 
 fn rng(seed: u64) -> SplitMix64 {
@@ -19,10 +46,7 @@ fn cloud(rng: &mut SplitMix64, n: usize, spread: f64) -> Vec<[f64; 4]> {
 }
 
 fn matrix(points: &[[f64; 4]]) -> Vec<f64> {
-    let n = points.len();
-    (0..n * n)
-        .map(|k| dist(&points[k / n], &points[k % n]))
-        .collect()
+    distances(points)
 }
 
 /// A random diagram: `n` pairs, some on the H0 axis (birth 0), ascending, without repeats.
