@@ -23,6 +23,12 @@
 //!   cofacet has the edge's own length it is found without enumerating the whole coboundary
 //!   (with triangles in descending key order it is the one with the largest third vertex).
 //!   Columns that reduce to zero are classes that never die within `MAX_EDGE`: left out.
+//! - The enclosing radius (as in Ripser): with `e = min over c of max over v of |c - v|`, the
+//!   complex at every value `t >= e` is a cone on `c` (each simplex joined to `c` is in it), so
+//!   its homology is zero: every class is born and dies at or before `e`, and the simplices
+//!   beyond `e` only make pairs of zero persistence, which are left out. The filtration is
+//!   therefore cut at `min(MAX_EDGE, e)` with the same diagram (a neighbourhood of `k` hops
+//!   of radius `r` has `e < k r`, 0.6 with the defaults, well inside `MAX_EDGE`).
 //!
 //! # Distance
 //!
@@ -165,7 +171,7 @@ pub fn distances(points: &[[f64; 4]]) -> Vec<f64> {
 }
 
 /// The operator over a set of tasks: their diagrams and the sparse symmetric task graph.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct TopoGraph {
     pub params: TdParams,
     /// Per task, its diagram: H0 and H1 pairs with a finite death and a positive persistence,
@@ -246,6 +252,126 @@ impl TopoGraph {
     /// The number of stored (non-zero) entries.
     pub fn entries(&self) -> usize {
         self.cols.len()
+    }
+
+    /// The graph as bytes (a host's robots share one computation through a file:
+    /// `mrta_policy::td`): `MRTA-TD1`, then little-endian radius (f64), hops, n (u32), per
+    /// task its pair count (u32) and pairs (f64 birth, death), then the rows' entry counts
+    /// (u32 each), the columns (u32) and the values (f64).
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(
+            32 + 16 * self.diagrams.iter().map(Vec::len).sum::<usize>() + 12 * self.cols.len(),
+        );
+        out.extend_from_slice(BYTES_MAGIC);
+        out.extend_from_slice(&self.params.radius.to_le_bytes());
+        let u32s = |out: &mut Vec<u8>, v: usize| out.extend_from_slice(&(v as u32).to_le_bytes());
+        u32s(&mut out, self.params.hops as usize);
+        u32s(&mut out, self.diagrams.len());
+        for d in &self.diagrams {
+            u32s(&mut out, d.len());
+            for p in d {
+                out.extend_from_slice(&p[0].to_le_bytes());
+                out.extend_from_slice(&p[1].to_le_bytes());
+            }
+        }
+        for w in self.row_start.windows(2) {
+            u32s(&mut out, w[1] - w[0]);
+        }
+        for &c in &self.cols {
+            out.extend_from_slice(&c.to_le_bytes());
+        }
+        for &v in &self.vals {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out
+    }
+
+    /// Reads [`TopoGraph::to_bytes`]'s output back; `None` if the bytes are not a whole,
+    /// well-formed graph (rows ascending within 0..n without i itself, values in (0, 1]).
+    pub fn from_bytes(bytes: &[u8]) -> Option<TopoGraph> {
+        let mut r = Reader(bytes);
+        if r.take(BYTES_MAGIC.len())? != BYTES_MAGIC {
+            return None;
+        }
+        let radius = r.f64()?;
+        let params = TdParams::new(radius, r.u32()?).ok()?;
+        let n = r.u32()? as usize;
+        // Every task takes at least 8 bytes (its pair count and row length): a bound on n
+        // before anything is allocated from it.
+        if n > r.0.len() / 8 {
+            return None;
+        }
+        let mut diagrams = Vec::with_capacity(n);
+        for _ in 0..n {
+            let k = r.u32()? as usize;
+            if k > r.0.len() / 16 {
+                return None;
+            }
+            let mut d = Vec::with_capacity(k);
+            for _ in 0..k {
+                d.push([r.f64()?, r.f64()?]);
+            }
+            diagrams.push(d);
+        }
+        let mut row_start = Vec::with_capacity(n + 1);
+        row_start.push(0usize);
+        for _ in 0..n {
+            let len = r.u32()? as usize;
+            row_start.push(row_start.last()? + len);
+        }
+        let entries = *row_start.last()?;
+        if entries > r.0.len() / 12 {
+            return None;
+        }
+        let cols = (0..entries)
+            .map(|_| r.u32())
+            .collect::<Option<Vec<u32>>>()?;
+        let vals = (0..entries)
+            .map(|_| r.f64())
+            .collect::<Option<Vec<f64>>>()?;
+        if !r.0.is_empty() || vals.iter().any(|v| !(*v > 0.0 && *v <= 1.0)) {
+            return None;
+        }
+        for (i, w) in row_start.windows(2).enumerate() {
+            let row = &cols[w[0]..w[1]];
+            if row.iter().any(|&c| c as usize >= n || c as usize == i)
+                || row.windows(2).any(|p| p[0] >= p[1])
+            {
+                return None;
+            }
+        }
+        Some(TopoGraph {
+            params,
+            diagrams,
+            row_start,
+            cols,
+            vals,
+        })
+    }
+}
+
+/// The first bytes of [`TopoGraph::to_bytes`] (its format's version).
+const BYTES_MAGIC: &[u8] = b"MRTA-TD1";
+
+/// Little-endian reads off the front of a byte slice.
+struct Reader<'a>(&'a [u8]);
+
+impl<'a> Reader<'a> {
+    fn take(&mut self, k: usize) -> Option<&'a [u8]> {
+        if self.0.len() < k {
+            return None;
+        }
+        let (head, rest) = self.0.split_at(k);
+        self.0 = rest;
+        Some(head)
+    }
+
+    fn u32(&mut self) -> Option<u32> {
+        Some(u32::from_le_bytes(self.take(4)?.try_into().ok()?))
+    }
+
+    fn f64(&mut self) -> Option<f64> {
+        Some(f64::from_le_bytes(self.take(8)?.try_into().ok()?))
     }
 }
 
@@ -343,6 +469,8 @@ pub struct Persistence {
     reduction: Vec<Vec<u32>>,
     heap: std::collections::BinaryHeap<std::cmp::Reverse<Tri>>,
     pairs: Vec<Pair>,
+    /// The filtration's last value: `min(MAX_EDGE, enclosing radius)`.
+    limit: f64,
 }
 
 impl Persistence {
@@ -352,6 +480,9 @@ impl Persistence {
     pub fn diagram(&mut self, d: &[f64], n: usize) -> Vec<Pair> {
         assert_eq!(d.len(), n * n, "a {n} x {n} distance matrix");
         self.pairs.clear();
+        self.limit = (0..n)
+            .map(|c| d[c * n..(c + 1) * n].iter().copied().fold(0.0, f64::max))
+            .fold(MAX_EDGE, f64::min);
         self.h0(d, n);
         self.h1(d, n);
         let mut pairs = std::mem::take(&mut self.pairs);
@@ -391,7 +522,7 @@ impl Persistence {
             self.in_tree[pick] = true;
             self.tree[pick * n + from] = true;
             self.tree[from * n + pick] = true;
-            if len <= MAX_EDGE && len > 0.0 {
+            if len <= self.limit && len > 0.0 {
                 self.pairs.push([0.0, len]);
             }
             for v in 0..n {
@@ -413,7 +544,7 @@ impl Persistence {
                 continue;
             }
             let diam = len.max(d[a * n + v]).max(d[b * n + v]);
-            if diam <= MAX_EDGE {
+            if diam <= self.limit {
                 let key = if v < a {
                     tri_key(v, a, b)
                 } else if v < b {
@@ -427,7 +558,7 @@ impl Persistence {
     }
 
     /// The earliest cofacet of edge {a, b} without building its coboundary.
-    fn first_cofacet(d: &[f64], n: usize, a: usize, b: usize, len: f64) -> Option<Tri> {
+    fn first_cofacet(&self, d: &[f64], n: usize, a: usize, b: usize, len: f64) -> Option<Tri> {
         let key = |v: usize| {
             if v < a {
                 tri_key(v, a, b)
@@ -449,7 +580,7 @@ impl Persistence {
                 continue;
             }
             let diam = d[a * n + v].max(d[b * n + v]).max(len);
-            if diam <= MAX_EDGE {
+            if diam <= self.limit {
                 let t = tri(diam, key(v));
                 if first.is_none_or(|f| t < f) {
                     first = Some(t);
@@ -478,7 +609,7 @@ impl Persistence {
         for b in 1..n {
             for a in 0..b {
                 let len = d[a * n + b];
-                if len <= MAX_EDGE && !self.tree[a * n + b] {
+                if len <= self.limit && !self.tree[a * n + b] {
                     self.columns.push((len, edge_key(a, b), a as u32, b as u32));
                 }
             }
@@ -492,7 +623,7 @@ impl Persistence {
         for ci in 0..self.columns.len() {
             let (len, _, a, b) = self.columns[ci];
             let (a, b) = (a as usize, b as usize);
-            let Some(first) = Self::first_cofacet(d, n, a, b, len) else {
+            let Some(first) = self.first_cofacet(d, n, a, b, len) else {
                 continue;
             };
             if let std::collections::hash_map::Entry::Vacant(e) = self.pivot_of.entry(first) {

@@ -336,6 +336,7 @@ impl Launch {
                 sample: self.opts.sampling.sample,
                 epsilon: self.opts.sampling.epsilon,
             },
+            td_cache: Some(self.dir.join("td")),
         };
         self.child("robot-node", args.to_args())
             .stdout(Stdio::null())

@@ -111,6 +111,10 @@ pub struct WriteArgs {
     /// h: embedding width [default: 128].
     #[arg(long)]
     pub hidden: Option<usize>,
+    /// The MLP encoder's hidden width (--arch mlp; the CAPAM-TD paper's MLP-RL: 512)
+    /// [default: h].
+    #[arg(long)]
+    pub mlp_width: Option<usize>,
     /// K: order of the graph filters [default: 3].
     #[arg(long)]
     pub k: Option<usize>,
@@ -196,6 +200,7 @@ impl WriteArgs {
             layers: self.layers.unwrap_or(d.layers),
             heads: self.heads.unwrap_or(d.heads),
             clip: d.clip,
+            mlp_width: self.mlp_width,
         };
         hyper.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(WriteWhat::Arch(ArchSpec {

@@ -311,6 +311,16 @@ impl PolicySpec {
         out
     }
 
+    /// Every file it loaded shares its topological task graphs with the other processes of
+    /// this host through `dir` (`mrta_policy::td`, robot-node `--td-cache`).
+    pub fn share_td_through(&self, dir: &std::path::Path) {
+        for c in std::iter::once(&self.default).chain(self.robots.values()) {
+            if let Choice::Onnx { model, .. } = c {
+                model.td.share_through(dir.to_path_buf());
+            }
+        }
+    }
+
     /// The loaded model robot `robot` runs, if it runs one.
     pub fn model(&self, robot: u32) -> Option<&Arc<LoadedModel>> {
         match self.choice(robot) {

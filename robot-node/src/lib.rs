@@ -50,6 +50,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("--policy {}", args.policy))?;
     spec.check_robots(env.robots)
         .with_context(|| format!("--policy {}", args.policy))?;
+    if let Some(dir) = &args.td_cache {
+        spec.share_td_through(dir);
+    }
     let keys = Keys::new(&args.run.run_id)?;
     // Before the lifeline takes over standard input.
     let seal = Seal {

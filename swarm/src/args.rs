@@ -208,6 +208,11 @@ pub struct RobotArgs {
     pub policy: String,
     #[command(flatten)]
     pub sampling: SamplingFlags,
+    /// A folder where the robots of this host share CAPAM-TD's topological task graph: the
+    /// first computes it, the others read it (docs/topology.md; `mrta run --engine swarm` gives
+    /// its run folder). Without it each robot computes its own.
+    #[arg(long, value_name = "DIR")]
+    pub td_cache: Option<PathBuf>,
 }
 
 /// How an ONNX policy acts: greedily, or drawing from its distribution. `mrta run` and every
@@ -252,6 +257,9 @@ impl RobotArgs {
         out.extend(self.run.to_args());
         out.extend(["--policy".to_string(), self.policy.clone()]);
         out.extend(self.sampling.to_args());
+        if let Some(dir) = &self.td_cache {
+            out.extend(["--td-cache".to_string(), dir.display().to_string()]);
+        }
         out
     }
 }
@@ -327,6 +335,7 @@ mod tests {
                     sample,
                     epsilon: 0.2,
                 },
+                td_cache: sample.then(|| PathBuf::from("run/td")),
             };
             match parse("robot", r.to_args()) {
                 Both::Robot(back) => assert_eq!(back, r),

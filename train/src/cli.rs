@@ -92,6 +92,10 @@ pub struct TrainArgs {
     /// Embedding width h (papers: 128).
     #[arg(long, default_value_t = Hyper::PAPER.hidden)]
     pub hidden: usize,
+    /// The MLP encoder's hidden width (--arch mlp; the CAPAM-TD paper's MLP-RL: 512)
+    /// [default: h].
+    #[arg(long)]
+    pub mlp_width: Option<usize>,
     /// Encoder layers (papers: 2 to 3).
     #[arg(long, default_value_t = Hyper::PAPER.layers)]
     pub layers: usize,

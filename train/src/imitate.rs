@@ -469,6 +469,7 @@ fn config_of(args: &TrainArgs) -> TrainConfig {
         hyper: Hyper {
             hidden: args.hidden,
             layers: args.layers,
+            mlp_width: args.mlp_width,
             ..Hyper::PAPER
         },
         preset: args.preset.clone(),

@@ -147,6 +147,28 @@ fn trainer_forward_equals_tract_on_the_exported_file() {
             assert!(d < 1e-4, "{arch:?} seed {seed}: max |diff| {d}");
         }
     }
+    let wide_mlp = Hyper {
+        mlp_width: Some(40),
+        ..small
+    };
+    let d = parity(Arch::Mlp, wide_mlp, 12, 4, 3);
+    assert!(d < 1e-4, "MLP of width 40: max |diff| {d}");
+    // The width reaches the network: each of the `layers` hidden layers grows from h to 40.
+    let count = |hyper: Hyper| {
+        let spec = ArchSpec {
+            arch: Arch::Mlp,
+            hyper,
+            tasks: Size::Fixed(12),
+            robots: Size::Fixed(4),
+            task_graph: mrta_policy::contract::TaskGraph::Feature,
+            seed: 3,
+        };
+        Net::new(spec).expect("net").parameter_count()
+    };
+    assert!(
+        count(wide_mlp) > count(small),
+        "--mlp-width 40 did not widen the MLP"
+    );
     for arch in [Arch::BigCam, Arch::CapAm] {
         let d = parity(arch, Hyper::PAPER, 50, 6, 7);
         assert!(

@@ -426,3 +426,95 @@ fn points_are_normalised_by_the_largest_values() {
     assert_eq!(p, vec![[1.0, 0.25, 0.25, 0.25], [0.5, 1.0, 1.0, 1.0]]);
     assert!(TdParams::new(0.0, 2).is_err() && TdParams::new(0.3, 0).is_err());
 }
+
+#[test]
+fn the_graph_reads_back_from_its_bytes_and_nothing_else_does() {
+    let points = normalise(&TaskFacts::of_tasks(
+        &crate::preset::Preset::Capamtd.generate(60, 2, 4).tasks,
+    ));
+    let g = TopoGraph::compute(&points, TdParams::default());
+    assert!(g.entries() > 0, "a graph with edges");
+    let bytes = g.to_bytes();
+    assert_eq!(TopoGraph::from_bytes(&bytes), Some(g.clone()));
+    // Every cut, and one byte more, is refused.
+    for cut in 0..bytes.len() {
+        assert!(
+            TopoGraph::from_bytes(&bytes[..cut]).is_none(),
+            "cut at {cut}"
+        );
+    }
+    let mut longer = bytes.clone();
+    longer.push(0);
+    assert!(TopoGraph::from_bytes(&longer).is_none());
+    // A column out of range, or the row's own task, is refused.
+    let first_col = bytes.len() - 12 * g.entries();
+    let mut bad = bytes.clone();
+    bad[first_col..first_col + 4].copy_from_slice(&(g.len() as u32).to_le_bytes());
+    assert!(TopoGraph::from_bytes(&bad).is_none());
+    let (i, _) = (0..g.len())
+        .map(|i| (i, g.row(i).count()))
+        .find(|&(_, k)| k > 0)
+        .expect("a row with entries");
+    let at = first_col + 4 * g.row_start[i];
+    let mut own = bytes.clone();
+    own[at..at + 4].copy_from_slice(&(i as u32).to_le_bytes());
+    assert!(TopoGraph::from_bytes(&own).is_none());
+    let mut magic = bytes;
+    magic[7] = b'2';
+    assert!(TopoGraph::from_bytes(&magic).is_none());
+}
+
+#[test]
+#[ignore]
+fn probe_w_costs() {
+    use std::time::Instant;
+    let points = normalise(&TaskFacts::of_tasks(
+        &crate::preset::Preset::Capamtd.generate(500, 2, 0).tasks,
+    ));
+    let n = points.len();
+    let d = distances(&points);
+    let subs = subclouds(&d, n, TdParams::default());
+    let t0 = Instant::now();
+    let diags = diagrams(&d, n, &subs);
+    println!("diagrams {:?}", t0.elapsed());
+    let h1: usize = diags
+        .iter()
+        .map(|p| p.iter().filter(|q| q[0] > 0.0).count())
+        .sum();
+    let all: usize = diags.iter().map(|p| p.len()).sum();
+    println!("pairs {all}, of which H1 {h1}");
+    let mut w = Wasserstein::default();
+    let (mut tb, mut ts) = (0.0, 0.0);
+    let (mut edges, mut probs, mut matched) = (0usize, 0usize, 0usize);
+    for (i, s) in subs.iter().enumerate() {
+        for &j in s.iter().filter(|&&j| j as usize > i) {
+            w.distance(&diags[i], &diags[j as usize]);
+            match std::env::var("ORDER").as_deref() {
+                Ok("desc") => w.only_a.sort_by(|p, q| diag(q).total_cmp(&diag(p))),
+                Ok("asc") => w.only_a.sort_by(|p, q| diag(p).total_cmp(&diag(q))),
+                Ok("death") => w.only_a.sort_by(|p, q| q[1].total_cmp(&p[1])),
+                _ => {}
+            }
+            let t = Instant::now();
+            // rebuild as matched() does
+            w.graph.reset(w.only_b.len());
+            for p in &w.only_a {
+                w.graph.push_row();
+                for (c, q) in w.only_b.iter().enumerate() {
+                    let s = saving(p, q);
+                    if s > 0.0 {
+                        w.graph.push_edge(c, s);
+                    }
+                }
+            }
+            tb += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let m = w.matcher.solve_from_zero(&w.graph);
+            matched += m.iter().filter(|x| x.is_some()).count();
+            ts += t.elapsed().as_secs_f64();
+            edges += w.graph.num_edges();
+            probs += w.only_a.len() * w.only_b.len();
+        }
+    }
+    println!("build {tb:.3} s, solve {ts:.3} s, edges {edges} of {probs} pairs, matched {matched}");
+}

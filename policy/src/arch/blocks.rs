@@ -139,15 +139,17 @@ pub fn compat<O: Ops>(b: &mut O, q: &O::V, k: &O::V, hp: &Hyper) -> R<O> {
     b.mul_scalar(&t, hp.clip)
 }
 
-/// A per-row MLP encoder: `layers` x (linear, ReLU), then a linear layer: [B, N, h].
+/// A per-row MLP encoder: `layers` x (linear to the MLP width, ReLU), then a linear layer to
+/// h: [B, N, h].
 pub fn mlp<O: Ops>(b: &mut O, x: &O::V, f_in: usize, hp: &Hyper) -> R<O> {
     let h = hp.hidden;
+    let inner = hp.mlp_width.unwrap_or(h);
     let mut cur = x.clone();
     let mut width = f_in;
     for _ in 0..hp.layers {
-        let y = b.linear(&cur, width, h, true)?;
+        let y = b.linear(&cur, width, inner, true)?;
         cur = b.relu(&y)?;
-        width = h;
+        width = inner;
     }
     b.linear(&cur, width, h, true)
 }

@@ -31,6 +31,10 @@ pub struct Hyper {
     pub heads: usize,
     /// C: logits are clipped to C * tanh(x) (Kool et al.'s decoder).
     pub clip: f32,
+    /// The MLP encoder's hidden width (`--arch mlp` only; the CAPAM-TD paper's MLP-RL: 512).
+    /// None: h (the files written before this field existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mlp_width: Option<usize>,
 }
 
 impl Hyper {
@@ -42,6 +46,7 @@ impl Hyper {
         layers: 2,
         heads: 8,
         clip: 10.0,
+        mlp_width: None,
     };
 
     /// Checks the combination.
@@ -49,11 +54,14 @@ impl Hyper {
         if self.hidden == 0 || self.k == 0 || self.p == 0 || self.layers == 0 || self.heads == 0 {
             return Err("hidden, k, p, layers and heads must be >= 1".into());
         }
-        if self.hidden % self.heads != 0 {
+        if !self.hidden.is_multiple_of(self.heads) {
             return Err(format!(
                 "hidden ({}) must be a multiple of heads ({})",
                 self.hidden, self.heads
             ));
+        }
+        if self.mlp_width == Some(0) {
+            return Err("mlp_width must be >= 1".into());
         }
         if !(self.clip.is_finite() && self.clip > 0.0) {
             return Err(format!("clip must be > 0, got {}", self.clip));

@@ -148,6 +148,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
         eval: 1,
         batch: 16,
         lr: None,
+        mlp_width: None,
         seed: 5,
         hidden: 16,
         layers: 1,
