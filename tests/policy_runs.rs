@@ -476,3 +476,59 @@ fn write_then_inspect() {
         assert!(text.contains(want), "missing {want:?} in:\n{text}");
     }
 }
+
+#[test]
+fn policy_bench_splits_a_files_decisions_into_stages() {
+    for (file, select) in [
+        ("bigcam-ppo-50x6", "matching"),
+        ("capam-ppo-50x6", "argmax"),
+    ] {
+        let path = std::path::PathBuf::from(format!(
+            "{}/../policies/{file}.onnx",
+            env!("CARGO_MANIFEST_DIR")
+        ));
+        let args = mrta_policy::cli::BenchArgs {
+            decisions: 8,
+            policy: Some(path.clone()),
+            preset: Preset::Bigcam,
+            tasks: 30,
+            robots: 4,
+            seed: 2,
+        };
+        let text = mrta_policy::tools::bench_file(&path, &args).expect("bench");
+        let ran: usize = text
+            .split(" of them ran the model")
+            .next()
+            .and_then(|head| head.rsplit(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("{file}: no count of decisions run:\n{text}"));
+        assert!(ran > 0 && text.contains("bigcam 30x4 seed 2"), "{text}");
+        for stage in ["features", "inference", select, "policy"] {
+            let line = text
+                .lines()
+                .find(|l| l.starts_with(stage) && l.contains(" median "))
+                .unwrap_or_else(|| panic!("{file}: no {stage} line:\n{text}"));
+            let ms: f64 = line
+                .split_whitespace()
+                .nth(2)
+                .and_then(|v| v.parse().ok())
+                .unwrap_or_else(|| panic!("{file}: {line:?}"));
+            assert!(ms > 0.0 && ms.is_finite(), "{file}: {line}");
+        }
+    }
+    // A missing file is named.
+    let missing = std::path::PathBuf::from("no-such-policy.onnx");
+    let args = mrta_policy::cli::BenchArgs {
+        decisions: 1,
+        policy: Some(missing.clone()),
+        preset: Preset::Bigcam,
+        tasks: 5,
+        robots: 1,
+        seed: 0,
+    };
+    let err = mrta_policy::tools::bench_file(&missing, &args).expect_err("no file");
+    assert!(
+        format!("{err:#}").contains("no-such-policy.onnx"),
+        "{err:#}"
+    );
+}

@@ -26,12 +26,34 @@ pub enum PolicyCommand {
     },
     /// Write an architecture as an ONNX policy file.
     Write(Box<WriteArgs>),
-    /// Measure inference time per decision (BiG-CAM, CapAM; medians, nothing asserted).
-    Bench {
-        /// Decisions measured per case (after each robot's first).
-        #[arg(long, default_value_t = 30)]
-        decisions: usize,
-    },
+    /// Measure decision times (medians, nothing asserted): of one file with --policy, split
+    /// into features, inference and matching / argmax; else of the architectures at the
+    /// papers' sizes.
+    Bench(BenchArgs),
+}
+
+/// `mrta policy bench`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// Decisions measured per case (after each robot's first).
+    #[arg(long, default_value_t = 30)]
+    pub decisions: usize,
+    /// The `.onnx` file to time, on a generated scenario of --preset, --tasks, --robots,
+    /// --seed (bench/peers/policy_onnxruntime.py times the same file with onnxruntime).
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    /// With --policy: the scenario's preset.
+    #[arg(long, default_value = "bigcam", requires = "policy")]
+    pub preset: mrta_common::preset::Preset,
+    /// With --policy: tasks.
+    #[arg(long, default_value_t = 50, requires = "policy")]
+    pub tasks: usize,
+    /// With --policy: robots.
+    #[arg(long, default_value_t = 6, requires = "policy")]
+    pub robots: u32,
+    /// With --policy: the scenario's seed.
+    #[arg(long, default_value_t = 1, requires = "policy")]
+    pub seed: u64,
 }
 
 fn parse_size(s: &str) -> Result<Size, String> {
@@ -219,7 +241,10 @@ pub fn run(args: &PolicyArgs) -> anyhow::Result<()> {
     let text = match &args.command {
         PolicyCommand::Inspect { file } => tools::inspect(file)?,
         PolicyCommand::Write(w) => tools::write(&w.what()?, &w.out)? + "\n",
-        PolicyCommand::Bench { decisions } => tools::bench(*decisions)?,
+        PolicyCommand::Bench(b) => match &b.policy {
+            Some(file) => tools::bench_file(file, b)?,
+            None => tools::bench(b.decisions)?,
+        },
     };
     print!("{text}");
     Ok(())

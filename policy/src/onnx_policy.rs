@@ -4,7 +4,8 @@
 //! expert rule, is counted, and warns once per robot.
 
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
 
 use mrta_common::decision::{expert_edge, Expert, Policy, View, Workspace};
 use mrta_common::env::Env;
@@ -53,6 +54,23 @@ pub struct OnnxPolicy {
     warned: bool,
     /// Shared by every instance of one `PolicySpec`: the run's total.
     total: Arc<AtomicU64>,
+    /// `mrta policy bench --policy`: where each decision's stage times go, and the last
+    /// inference's (features, inference) seconds.
+    stages: Option<Arc<Mutex<StageTimes>>>,
+    last_infer: Option<(f64, f64)>,
+}
+
+/// The stage times of the decisions that ran the model (`mrta policy bench --policy`), seconds,
+/// one entry per decision in each.
+#[derive(Debug, Default, Clone)]
+pub struct StageTimes {
+    /// Choosing the fed rows (the crop) and building the input tensors.
+    pub features: Vec<f64>,
+    /// The model's run (tract).
+    pub inference: Vec<f64>,
+    /// From the outputs to the choice: the weights and the matching (incentive), or the
+    /// masked argmax / draw (direct).
+    pub select: Vec<f64>,
 }
 
 impl std::fmt::Debug for OnnxPolicy {
@@ -174,20 +192,33 @@ impl OnnxPolicy {
             fallbacks: 0,
             warned: false,
             total,
+            stages: None,
+            last_infer: None,
         }
+    }
+
+    /// Records each later decision's stage times in `stages` (benchmarks).
+    pub fn time_stages(&mut self, stages: Arc<Mutex<StageTimes>>) {
+        self.stages = Some(stages);
     }
 
     /// Runs the model on this decision's inputs.
     fn infer(&mut self, view: &View<'_>, ws: &Workspace) -> TractResult<TVec<TValue>> {
+        let start = self.stages.as_ref().map(|_| Instant::now());
         let mut inputs: TVec<TValue> = tvec![];
         for &input in &self.model.interface.inputs {
             inputs.push(self.features.tensor(input, view, ws)?.into_tvalue());
         }
+        let built = start.map(|s| s.elapsed().as_secs_f64());
         let state = match &mut self.state {
             Some(s) => s,
             None => self.state.insert(self.model.spawn()?),
         };
-        state.run(inputs)
+        let out = state.run(inputs);
+        if let (Some(start), Some(built)) = (start, built) {
+            self.last_infer = Some((built, start.elapsed().as_secs_f64() - built));
+        }
+        out
     }
 
     /// Counts the fallback, warns the first time, and decides by the expert rule.
@@ -351,11 +382,24 @@ impl Policy for OnnxPolicy {
         if !ws.own_decision(view) {
             return None;
         }
+        let start = self.stages.as_ref().map(|_| Instant::now());
         self.features.select(&self.model.contract, view, ws);
-        match self.model.contract.kind {
+        let selected = start.map(|s| s.elapsed().as_secs_f64());
+        self.last_infer = None;
+        let choice = match self.model.contract.kind {
             Kind::Incentive => self.incentive(view, ws),
             Kind::Direct => self.direct(view, ws),
+        };
+        if let (Some(start), Some(selected), Some((built, ran)), Some(stages)) =
+            (start, selected, self.last_infer, &self.stages)
+        {
+            let total = start.elapsed().as_secs_f64();
+            let mut st = stages.lock().unwrap_or_else(|e| e.into_inner());
+            st.features.push(selected + built);
+            st.inference.push(ran);
+            st.select.push(total - selected - built - ran);
         }
+        choice
     }
 
     fn fallbacks(&self) -> u64 {

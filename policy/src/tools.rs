@@ -21,7 +21,7 @@ use crate::arch::{self, Arch, ArchSpec, Hyper};
 use crate::contract::{expected_shape, Kind, Size};
 use crate::features::Features;
 use crate::model::LoadedModel;
-use crate::onnx_policy::{OnnxPolicy, Sampling};
+use crate::onnx_policy::{OnnxPolicy, Sampling, StageTimes};
 use crate::writer;
 
 fn size_or(s: Size, default: usize) -> usize {
@@ -233,6 +233,76 @@ pub fn bench_model(
         median_s: median(&mut timer.seconds),
         fallbacks: total.load(std::sync::atomic::Ordering::Relaxed),
     })
+}
+
+/// `mrta policy bench --policy FILE`: the file's decisions on a generated scenario, each split
+/// into its stages (medians over the decisions after each robot's first).
+pub fn bench_file(path: &Path, args: &crate::cli::BenchArgs) -> anyhow::Result<String> {
+    let model = Arc::new(LoadedModel::load(path).with_context(|| path.display().to_string())?);
+    if args.tasks == 0 || args.robots == 0 || args.decisions == 0 {
+        anyhow::bail!("--tasks, --robots and --decisions must be >= 1");
+    }
+    let env = Env::new(&args.preset.generate(args.tasks, args.robots, args.seed));
+    let total = Arc::new(AtomicU64::new(0));
+    let stages = Arc::new(std::sync::Mutex::new(StageTimes::default()));
+    let brains: Vec<RobotBrain> = (0..args.robots)
+        .map(|k| {
+            let mut p = OnnxPolicy::new(
+                model.clone(),
+                "bench".into(),
+                1,
+                k,
+                Sampling::default(),
+                total.clone(),
+            );
+            p.time_stages(Arc::clone(&stages));
+            RobotBrain::new(&env, k, Box::new(p))
+        })
+        .collect();
+    let mut engine = LocalEngine::new(&env, brains);
+    let mut timer = DecisionTimer::default();
+    let mut warm = 0;
+    while warm < args.robots as usize && engine.step(&mut timer) {
+        warm += 1;
+    }
+    timer.seconds.clear();
+    *stages.lock().unwrap_or_else(|e| e.into_inner()) = StageTimes::default();
+    while timer.seconds.len() < args.decisions && engine.step(&mut timer) {}
+    let mut st = stages.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let mut s = String::new();
+    writeln!(s, "policy file {} (sha256 {})", model.source, model.sha256)?;
+    writeln!(
+        s,
+        "scenario    {} {}x{} seed {}; {} decisions after each robot's first, {} of them ran the model; {} fallbacks",
+        args.preset,
+        args.tasks,
+        args.robots,
+        args.seed,
+        timer.seconds.len(),
+        st.inference.len(),
+        total.load(std::sync::atomic::Ordering::Relaxed)
+    )?;
+    let what = match model.contract.kind {
+        Kind::Incentive => "matching",
+        Kind::Direct => "argmax",
+    };
+    let mut sums: Vec<f64> = (0..st.inference.len())
+        .map(|i| st.features[i] + st.inference[i] + st.select[i])
+        .collect();
+    for (label, values) in [
+        ("features", &mut st.features),
+        ("inference", &mut st.inference),
+        (what, &mut st.select),
+        ("policy", &mut sums),
+    ] {
+        writeln!(s, "{label:<9} median {:.3} ms", median(values) * 1e3)?;
+    }
+    writeln!(
+        s,
+        "(over the decisions that ran the model; features: the crop and the input tensors; \
+         inference: tract's run; {what}: from the outputs to the choice; policy: the three)"
+    )?;
+    Ok(s)
 }
 
 fn in_memory(spec: &ArchSpec) -> anyhow::Result<Arc<LoadedModel>> {
