@@ -494,6 +494,7 @@ fn policy_bench_splits_a_files_decisions_into_stages() {
             tasks: 30,
             robots: 4,
             seed: 2,
+            ops: file.starts_with("capam"),
         };
         let text = mrta_policy::tools::bench_file(&path, &args).expect("bench");
         let ran: usize = text
@@ -515,6 +516,17 @@ fn policy_bench_splits_a_files_decisions_into_stages() {
                 .unwrap_or_else(|| panic!("{file}: {line:?}"));
             assert!(ms > 0.0 && ms.is_finite(), "{file}: {line}");
         }
+        if args.ops {
+            // The profile names the plan's operators, the matrix products among them.
+            assert!(
+                text.contains("op by op: ") && text.contains("slowest nodes"),
+                "{text}"
+            );
+            assert!(
+                text.to_lowercase().contains("matmul") || text.contains("Einsum"),
+                "{text}"
+            );
+        }
     }
     // A missing file is named.
     let missing = std::path::PathBuf::from("no-such-policy.onnx");
@@ -525,6 +537,7 @@ fn policy_bench_splits_a_files_decisions_into_stages() {
         tasks: 5,
         robots: 1,
         seed: 0,
+        ops: false,
     };
     let err = mrta_policy::tools::bench_file(&missing, &args).expect_err("no file");
     assert!(

@@ -54,6 +54,10 @@ pub struct BenchArgs {
     /// With --policy: the scenario's seed.
     #[arg(long, default_value_t = 1, requires = "policy")]
     pub seed: u64,
+    /// With --policy: also time each node of the plan (op by op; the timing itself adds a
+    /// little to every node) and list where the inference's time goes.
+    #[arg(long, requires = "policy")]
+    pub ops: bool,
 }
 
 fn parse_size(s: &str) -> Result<Size, String> {

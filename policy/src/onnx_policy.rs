@@ -71,6 +71,18 @@ pub struct StageTimes {
     /// From the outputs to the choice: the weights and the matching (incentive), or the
     /// masked argmax / draw (direct).
     pub select: Vec<f64>,
+    /// With `by_node` set: each node of the plan, its seconds over every run (in plan order,
+    /// with its operator's name), from timing each node's evaluation.
+    pub by_node: Option<Vec<NodeTime>>,
+}
+
+/// One plan node's time (`StageTimes::by_node`).
+#[derive(Debug, Clone)]
+pub struct NodeTime {
+    pub node: String,
+    pub op: String,
+    pub seconds: f64,
+    pub runs: u64,
 }
 
 impl std::fmt::Debug for OnnxPolicy {
@@ -214,7 +226,45 @@ impl OnnxPolicy {
             Some(s) => s,
             None => self.state.insert(self.model.spawn()?),
         };
-        let out = state.run(inputs);
+        let profile = self.stages.as_ref().is_some_and(|s| {
+            s.lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .by_node
+                .is_some()
+        });
+        let out = if profile {
+            let stages = self.stages.as_ref().map(Arc::clone);
+            state.run_plan_with_eval(inputs, move |ctx, op_state, node, input| {
+                let t = Instant::now();
+                let out = tract_onnx::tract_core::plan::eval(ctx, op_state, node, input);
+                let took = t.elapsed().as_secs_f64();
+                if let Some(stages) = &stages {
+                    let mut st = stages.lock().unwrap_or_else(|e| e.into_inner());
+                    let nodes = st.by_node.get_or_insert_with(Vec::new);
+                    if nodes.len() <= node.id {
+                        nodes.resize(
+                            node.id + 1,
+                            NodeTime {
+                                node: String::new(),
+                                op: String::new(),
+                                seconds: 0.0,
+                                runs: 0,
+                            },
+                        );
+                    }
+                    let n = &mut nodes[node.id];
+                    if n.runs == 0 {
+                        n.node = node.name.clone();
+                        n.op = node.op().name().to_string();
+                    }
+                    n.seconds += took;
+                    n.runs += 1;
+                }
+                out
+            })
+        } else {
+            state.run(inputs)
+        };
         if let (Some(start), Some(built)) = (start, built) {
             self.last_infer = Some((built, start.elapsed().as_secs_f64() - built));
         }

@@ -266,7 +266,10 @@ pub fn bench_file(path: &Path, args: &crate::cli::BenchArgs) -> anyhow::Result<S
         warm += 1;
     }
     timer.seconds.clear();
-    *stages.lock().unwrap_or_else(|e| e.into_inner()) = StageTimes::default();
+    *stages.lock().unwrap_or_else(|e| e.into_inner()) = StageTimes {
+        by_node: args.ops.then(Vec::new),
+        ..StageTimes::default()
+    };
     while timer.seconds.len() < args.decisions && engine.step(&mut timer) {}
     let mut st = stages.lock().unwrap_or_else(|e| e.into_inner()).clone();
     let mut s = String::new();
@@ -302,7 +305,60 @@ pub fn bench_file(path: &Path, args: &crate::cli::BenchArgs) -> anyhow::Result<S
         "(over the decisions that ran the model; features: the crop and the input tensors; \
          inference: tract's run; {what}: from the outputs to the choice; policy: the three)"
     )?;
+    if let Some(nodes) = &st.by_node {
+        write_op_profile(&mut s, nodes, st.inference.len())?;
+    }
     Ok(s)
+}
+
+/// Where the inference's time goes: per operator, then the slowest nodes (ms per run).
+fn write_op_profile(
+    s: &mut String,
+    nodes: &[crate::onnx_policy::NodeTime],
+    runs: usize,
+) -> anyhow::Result<()> {
+    let runs = runs.max(1) as f64;
+    let total: f64 = nodes.iter().map(|n| n.seconds).sum();
+    let mut by_op: std::collections::BTreeMap<&str, (f64, usize)> = Default::default();
+    for n in nodes.iter().filter(|n| n.runs > 0) {
+        let e = by_op.entry(n.op.as_str()).or_default();
+        e.0 += n.seconds;
+        e.1 += 1;
+    }
+    let mut ops: Vec<_> = by_op.into_iter().collect();
+    ops.sort_by(|a, b| b.1 .0.total_cmp(&a.1 .0));
+    writeln!(
+        s,
+        "\nop by op: {:.3} ms per inference (mean) in {} nodes (timed one by one)",
+        total / runs * 1e3,
+        nodes.iter().filter(|n| n.runs > 0).count()
+    )?;
+    writeln!(
+        s,
+        "{:<28} {:>6} {:>10} {:>7}",
+        "operator", "nodes", "ms / run", "share"
+    )?;
+    for (op, (secs, count)) in &ops {
+        writeln!(
+            s,
+            "{op:<28} {count:>6} {:>10.4} {:>6.1}%",
+            secs / runs * 1e3,
+            100.0 * secs / total.max(f64::MIN_POSITIVE)
+        )?;
+    }
+    let mut slow: Vec<_> = nodes.iter().filter(|n| n.runs > 0).collect();
+    slow.sort_by(|a, b| b.seconds.total_cmp(&a.seconds));
+    writeln!(s, "\nslowest nodes")?;
+    for n in slow.iter().take(12) {
+        writeln!(
+            s,
+            "{:>10.4} ms  {:<24} {}",
+            n.seconds / runs * 1e3,
+            n.op,
+            n.node
+        )?;
+    }
+    Ok(())
 }
 
 fn in_memory(spec: &ArchSpec) -> anyhow::Result<Arc<LoadedModel>> {
