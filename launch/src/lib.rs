@@ -43,7 +43,7 @@ pub fn run_cli(args: cli::Cli) -> anyhow::Result<()> {
         Command::Policy(a) => mrta_policy::cli::run(&a),
         Command::Train(a) => {
             let command: Vec<String> = std::env::args().collect();
-            mrta_train::cli::run(&a, &command.join(" ")).map(|_| ())
+            mrta_train::cli::run(&a, &mrta_train::output::card_command(&command)).map(|_| ())
         }
         Command::Analyze(cli::Analyze::Sinkhorn(a)) => mrta_train::analyze::run(&a).map(|_| ()),
         Command::Analyze(cli::Analyze::Topology(a)) => topology::run(&a).map(|_| ()),

@@ -123,7 +123,17 @@ pub struct Checkpoint {
     pub curve: Vec<CurvePoint>,
 }
 
-pub const CHECKPOINT_FORMAT: &str = "mrta-train-checkpoint-1";
+/// Version 2: the hyperparameters have `mlp_width` (version 1 files are refused by name: the
+/// binary layout has no room for new fields).
+pub const CHECKPOINT_FORMAT: &str = "mrta-train-checkpoint-2";
+
+/// The format string a checkpoint starts with (its first field), read alone so that a file of
+/// another version is named as such rather than misread.
+pub fn checkpoint_format(bytes: &[u8]) -> Option<String> {
+    postcard::take_from_bytes::<String>(bytes)
+        .ok()
+        .map(|(format, _)| format)
+}
 
 impl Checkpoint {
     pub fn load(path: &Path) -> anyhow::Result<Checkpoint> {
@@ -132,6 +142,15 @@ impl Checkpoint {
             mrta_common::files::POLICY_FILE_MAX,
             "checkpoint",
         )?;
+        if let Some(format) = checkpoint_format(&bytes)
+            .filter(|f| f != CHECKPOINT_FORMAT && f.starts_with("mrta-train-checkpoint-"))
+        {
+            anyhow::bail!(
+                "checkpoint {}: format {format:?}, this build reads {CHECKPOINT_FORMAT:?} (a \
+                 checkpoint of an older build: resume it with that build, or train again)",
+                path.display()
+            );
+        }
         let c: Checkpoint = postcard::from_bytes(&bytes).map_err(|e| {
             anyhow::anyhow!(
                 "checkpoint {}: not a {CHECKPOINT_FORMAT} file ({e})",

@@ -45,6 +45,31 @@ pub fn write_curve(
     Ok(())
 }
 
+/// How a model card names a file: its name alone (a run's files sit together, and the shipped
+/// ones together in `policies/`), never the path of the machine that trained it.
+pub fn card_file(path: &Path) -> String {
+    path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
+}
+
+/// The command line as a model card records it: the program as `mrta`, and each argument that
+/// is a path (it holds a `/`), or the value of `--flag=PATH`, as its file name.
+pub fn card_command(argv: &[String]) -> String {
+    let arg = |a: &String| match a.split_once('=') {
+        Some((flag, value)) if flag.starts_with("--") && value.contains('/') => {
+            format!("{flag}={}", card_file(Path::new(value)))
+        }
+        _ if !a.starts_with("--") && a.contains('/') => card_file(Path::new(a)),
+        _ => a.clone(),
+    };
+    std::iter::once("mrta".to_string())
+        .chain(argv.iter().skip(1).map(arg))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// The model card of a trained policy file: its metadata, in this order.
 #[derive(Debug)]
 pub struct Card<'a> {
@@ -112,7 +137,7 @@ fn held_out_evaluation(
         let preset = c.preset()?;
         let held_out = data::scenarios(preset, c.tasks, c.robots, HELD_OUT_SEED, eval);
         let mut ours = evaluate(&file.to_string_lossy(), &held_out, 0)?;
-        ours.policy = out.display().to_string();
+        ours.policy = card_file(out);
         evaluation.push(ours);
         evaluation.push(evaluate("expert", &held_out, 0)?);
         evaluation.push(evaluate("feas-rnd", &held_out, 0)?);
@@ -121,4 +146,33 @@ fn held_out_evaluation(
         }
     }
     Ok(evaluation)
+}
+
+#[cfg(test)]
+mod card_tests {
+    use super::*;
+
+    #[test]
+    fn cards_name_files_not_the_trainers_paths() {
+        let argv: Vec<String> = [
+            "/work/main/target/release/mrta",
+            "train",
+            "--method",
+            "ppo",
+            "--init",
+            "/tmp/tr/capam-imitation-50x6.ckpt",
+            "--out=/tmp/ppo4/capam-ppo-50x6.onnx",
+            "--lr",
+            "3e-5",
+        ]
+        .map(String::from)
+        .to_vec();
+        assert_eq!(
+            card_command(&argv),
+            "mrta train --method ppo --init capam-imitation-50x6.ckpt \
+             --out=capam-ppo-50x6.onnx --lr 3e-5"
+        );
+        assert_eq!(card_file(Path::new("/a/b/c.onnx")), "c.onnx");
+        assert_eq!(card_file(Path::new("c.onnx")), "c.onnx");
+    }
 }

@@ -297,7 +297,24 @@ pub(crate) mod training {
             .expect_err("garbage must be refused")
             .to_string();
         assert!(
-            e.contains("bad.ckpt") && e.contains("mrta-train-checkpoint-1"),
+            e.contains("bad.ckpt") && e.contains("mrta-train-checkpoint-2"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_checkpoint_of_another_version_is_named_as_such() {
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("old.ckpt");
+        // A version 1 file starts with its format string; what follows no longer parses.
+        let mut bytes = postcard::to_stdvec("mrta-train-checkpoint-1").expect("encode");
+        bytes.extend_from_slice(&[7; 40]);
+        std::fs::write(&path, &bytes).expect("write");
+        let e = Checkpoint::load(&path).expect_err("refused").to_string();
+        assert!(
+            e.contains("old.ckpt")
+                && e.contains("\"mrta-train-checkpoint-1\"")
+                && e.contains("this build reads \"mrta-train-checkpoint-2\""),
             "{e}"
         );
     }

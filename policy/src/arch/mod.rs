@@ -32,8 +32,8 @@ pub struct Hyper {
     /// C: logits are clipped to C * tanh(x) (Kool et al.'s decoder).
     pub clip: f32,
     /// The MLP encoder's hidden width (`--arch mlp` only; the CAPAM-TD paper's MLP-RL: 512).
-    /// None: h (the files written before this field existed).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// None: h (and the files written before this field existed, whose `mrta.hyper` lacks it).
+    #[serde(default)]
     pub mlp_width: Option<usize>,
 }
 

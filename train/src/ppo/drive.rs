@@ -63,7 +63,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 c.step,
                 c.config.label()
             );
-            Ppo::from_imitation(c, ppo, path.display().to_string())?
+            Ppo::from_imitation(c, ppo, crate::output::card_file(path))?
         }
         (None, None) => anyhow::bail!("--method ppo needs --init IMITATION.ckpt (or --resume)"),
     };

@@ -148,7 +148,8 @@ pub struct PpoCheckpoint {
     pub curve: Vec<PpoPoint>,
 }
 
-pub const PPO_CHECKPOINT_FORMAT: &str = "mrta-train-ppo-checkpoint-2";
+/// Version 3: the hyperparameters have `mlp_width` (see `imitate::CHECKPOINT_FORMAT`).
+pub const PPO_CHECKPOINT_FORMAT: &str = "mrta-train-ppo-checkpoint-3";
 
 impl PpoCheckpoint {
     pub fn load(path: &Path) -> anyhow::Result<PpoCheckpoint> {
@@ -157,6 +158,15 @@ impl PpoCheckpoint {
             mrta_common::files::POLICY_FILE_MAX,
             "checkpoint",
         )?;
+        if let Some(format) = crate::imitate::checkpoint_format(&bytes)
+            .filter(|f| f != PPO_CHECKPOINT_FORMAT && f.starts_with("mrta-train-ppo-checkpoint-"))
+        {
+            anyhow::bail!(
+                "checkpoint {}: format {format:?}, this build reads {PPO_CHECKPOINT_FORMAT:?} \
+                 (a checkpoint of an older build: resume it with that build, or train again)",
+                path.display()
+            );
+        }
         let c: PpoCheckpoint = postcard::from_bytes(&bytes)
             .ok()
             .filter(|c: &PpoCheckpoint| c.format == PPO_CHECKPOINT_FORMAT)
