@@ -624,7 +624,12 @@ pub async fn serve(
                     ));
                 }
                 if !absent.is_empty() {
-                    parts.push(format!("robots {} never came up", absent.join(", ")));
+                    parts.push(format!(
+                        "robots {} never came up (a robot-node joins after loading and \
+                         preparing its policy: a topological file computes its task graph \
+                         first; world-sim --startup-timeout gives them longer)",
+                        absent.join(", ")
+                    ));
                 }
                 break Err(fail(anyhow!(
                     "not every robot was ready within {startup:?} (no sealed Hello on {}): {}{refused}",
