@@ -53,7 +53,19 @@ pub struct Workspace {
     omega: Vec<f64>,
     /// (start, time, range, speed) of each class in `omega`.
     classes: Vec<(Point, f64, f64, f64)>,
+    /// `build_expert_graph`: each row's class; per class the columns sure to be kept and the
+    /// columns of its band (`picks[picks_at[c]..]`: sure ones, then band ones), how many of
+    /// each, and the class's edge count.
+    class_of: Vec<usize>,
+    picks: Vec<u32>,
+    picks_at: Vec<(usize, usize, usize, usize)>,
+    /// Scratch: one class's weights being ranked.
+    ranked: Vec<f64>,
 }
+
+/// The band of `Workspace::build_expert_graph`: a tie-break factor is in [1, 1 + 1e-9), so
+/// only expert weights within this factor of the threshold can trade places with it.
+const TIE_BAND: f64 = 1.0 + 2e-9;
 
 /// A policy: given the view and the prepared workspace (outstanding, open, feasible filled in),
 /// proposes a task for the deciding robot, or none. The engine enforces feasibility.
@@ -127,6 +139,10 @@ impl Workspace {
         ws.candidates.reserve(tasks);
         ws.omega.reserve(robots * tasks);
         ws.classes.reserve(robots);
+        ws.class_of.reserve(robots);
+        ws.picks.reserve(robots * tasks);
+        ws.picks_at.reserve(robots);
+        ws.ranked.reserve(tasks);
         // Each row keeps at most `robots` edges (see `build_graph`).
         ws.graph.reserve(robots, robots * robots.min(tasks));
         ws.matcher.reserve(robots, tasks);
@@ -263,6 +279,125 @@ impl Workspace {
         }
     }
 
+    /// `build_graph` with the expert's own weight (`|omega, _, _| omega`), the same graph bit
+    /// for bit, with the kept edges chosen once per class of rows rather than once per row.
+    ///
+    /// Within a class every row has the same expert weights `om`; a row's weights are `om`
+    /// times its tie-break factors, each in [1, 1 + 1e-9). With `om*` the class's K-th largest
+    /// `om` (K = the number of rows), an edge with `om > om* (1 + 2e-9)` outweighs, in every
+    /// row, each edge with `om <= om*`, so only the fewer than K edges above `om*` can outrank
+    /// it: it is kept. An edge with `om < om* / (1 + 2e-9)` is outweighed by all the K or more
+    /// edges with `om >= om*`: it is dropped. (The margin 2e-9 covers the rounding of the
+    /// products by far.) So each row keeps the sure edges and the heaviest of the few in the
+    /// band between, ranked as `build_graph` ranks them (weight, then column).
+    pub fn build_expert_graph(&mut self, env: &Env) {
+        let keep = self.rows.len();
+        let cols = self.open.len();
+        self.graph.reset(cols);
+        self.classes.clear();
+        self.omega.clear();
+        self.class_of.clear();
+        self.picks.clear();
+        self.picks_at.clear();
+        for row in &self.rows {
+            let key = (row.start, row.time, row.range, env.robot(row.robot).speed);
+            let class = match self.classes.iter().position(|k| *k == key) {
+                Some(class) => class,
+                None => {
+                    self.classes.push(key);
+                    let from = self.omega.len();
+                    self.omega.extend(
+                        self.open
+                            .iter()
+                            .map(|&i| expert_edge(env, row, i).unwrap_or(f64::NAN)),
+                    );
+                    let omega = &self.omega[from..];
+                    self.ranked.clear();
+                    self.ranked
+                        .extend(omega.iter().copied().filter(|w| !w.is_nan()));
+                    let edges = self.ranked.len();
+                    let at = self.picks.len();
+                    let (mut sure, mut band) = (0, 0);
+                    if edges > keep {
+                        let (_, &mut threshold, _) = self
+                            .ranked
+                            .select_nth_unstable_by(keep - 1, |a, b| b.total_cmp(a));
+                        let (hi, lo) = (threshold * TIE_BAND, threshold / TIE_BAND);
+                        for (c, &om) in omega.iter().enumerate() {
+                            if om > hi {
+                                self.picks.push(c as u32);
+                                sure += 1;
+                            }
+                        }
+                        for (c, &om) in omega.iter().enumerate() {
+                            if om <= hi && om >= lo {
+                                self.picks.push(c as u32);
+                                band += 1;
+                            }
+                        }
+                    }
+                    self.picks_at.push((at, sure, band, edges));
+                    self.classes.len() - 1
+                }
+            };
+            self.class_of.push(class);
+        }
+        for (r, row) in self.rows.iter().enumerate() {
+            let class = self.class_of[r];
+            let omega = &self.omega[class * cols..(class + 1) * cols];
+            let (at, sure, band, edges) = self.picks_at[class];
+            self.graph.push_row();
+            let w = |c: usize| omega[c] * tie_break(row.robot, self.open[c]);
+            if edges <= keep {
+                for (c, om) in omega.iter().enumerate() {
+                    if !om.is_nan() {
+                        self.graph.push_edge(c, w(c));
+                    }
+                }
+                continue;
+            }
+            // The band's heaviest `keep - sure`, ranked as in `build_graph`.
+            let need = keep - sure;
+            self.candidates.clear();
+            self.candidates.extend(
+                self.picks[at + sure..at + sure + band]
+                    .iter()
+                    .map(|&c| (w(c as usize), c as usize)),
+            );
+            if self.candidates.len() > need {
+                let heavier =
+                    |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
+                if need > 0 {
+                    self.candidates.select_nth_unstable_by(need - 1, heavier);
+                }
+                self.candidates.truncate(need);
+                self.candidates.sort_unstable_by_key(|&(_, c)| c);
+            }
+            // Sure columns and chosen band columns, merged in column order.
+            let sure_cols = &self.picks[at..at + sure];
+            let (mut i, mut j) = (0, 0);
+            while i < sure_cols.len() || j < self.candidates.len() {
+                let next_sure = sure_cols.get(i).map(|&c| c as usize);
+                let next_band = self.candidates.get(j).copied();
+                match (next_sure, next_band) {
+                    (Some(c), Some((_, b))) if c < b => {
+                        self.graph.push_edge(c, w(c));
+                        i += 1;
+                    }
+                    (Some(c), None) => {
+                        self.graph.push_edge(c, w(c));
+                        i += 1;
+                    }
+                    (_, Some((wb, b))) => {
+                        self.graph.push_edge(b, wb);
+                        j += 1;
+                    }
+                    (None, None) => break,
+                }
+            }
+        }
+    }
+
     /// The start of a decision taken from the deciding robot's own row (the ONNX policies, the
     /// trainer's recorder): false when there is no feasible task; else the rows built
     /// ([`Workspace::build_rows`]) and whether the deciding robot has its row.
@@ -299,7 +434,7 @@ impl Policy for Expert {
             return None;
         }
         ws.build_rows(view);
-        ws.build_graph(view.env, |omega, _, _| omega);
+        ws.build_expert_graph(view.env);
         ws.own_match()
     }
 }
@@ -415,5 +550,100 @@ impl BuiltinPolicy {
             BuiltinPolicy::Expert => Box::new(Expert),
             BuiltinPolicy::FeasRnd => Box::new(FeasRnd::new(seed, k)),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::local::{LocalEngine, Quiet};
+    use crate::preset::Preset;
+    use crate::robot::RobotBrain;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::Arc;
+
+    /// The graph's rows as (column, weight bits).
+    fn edges(g: &Bigraph) -> Vec<Vec<(usize, u64)>> {
+        (0..g.rows())
+            .map(|r| g.edges(r).map(|(c, w)| (c, w.to_bits())).collect())
+            .collect()
+    }
+
+    /// Decides as the expert, after checking at every decision that the expert's graph by
+    /// class equals `build_graph` with the expert weight.
+    struct Check {
+        graphs: Arc<AtomicUsize>,
+        banded: Arc<AtomicUsize>,
+    }
+
+    impl Policy for Check {
+        fn name(&self) -> &str {
+            "check"
+        }
+        fn choose(&mut self, view: &View<'_>, ws: &mut Workspace) -> Option<u32> {
+            if ws.feasible.is_empty() {
+                return None;
+            }
+            ws.build_rows(view);
+            ws.build_graph(view.env, |omega, _, _| omega);
+            let want = edges(&ws.graph);
+            ws.build_expert_graph(view.env);
+            assert_eq!(edges(&ws.graph), want, "t = {}, robot {}", view.t, view.me);
+            self.graphs.fetch_add(1, Ordering::Relaxed);
+            let keep = ws.rows.len();
+            // A band with more edges than places: the per-row ranking was exercised.
+            if ws
+                .picks_at
+                .iter()
+                .any(|&(_, sure, band, _)| band > keep - sure)
+            {
+                self.banded.fetch_add(1, Ordering::Relaxed);
+            }
+            ws.own_match()
+        }
+    }
+
+    #[test]
+    fn the_expert_graph_by_class_is_build_graph_bit_for_bit() {
+        let (graphs, banded) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
+        for (preset, tasks, robots, seed, twins) in [
+            (Preset::Bigcam, 60, 6, 1, false),
+            (Preset::Bigcam, 120, 20, 2, false),
+            (Preset::Capamtd, 100, 13, 3, false),
+            // Tasks in threes with the same facts: exact ties of the expert weight, resolved
+            // by the tie-break and then the column.
+            (Preset::Bigcam, 90, 12, 4, true),
+            (Preset::Capamtd, 60, 20, 5, true),
+        ] {
+            let mut s = preset.generate(tasks, robots, seed);
+            if twins {
+                for i in 0..s.tasks.len() {
+                    let from = s.tasks[i - i % 3].clone();
+                    s.tasks[i] = from;
+                }
+            }
+            let env = crate::env::Env::new(&s);
+            let brains = (0..robots)
+                .map(|k| {
+                    let p = Check {
+                        graphs: Arc::clone(&graphs),
+                        banded: Arc::clone(&banded),
+                    };
+                    RobotBrain::new(&env, k, Box::new(p))
+                })
+                .collect();
+            let mut engine = LocalEngine::new(&env, brains);
+            let mut steps = 0;
+            while engine.step(&mut Quiet) {
+                steps += 1;
+                assert!(steps < 100_000, "the episode ends");
+            }
+        }
+        let (graphs, banded) = (
+            graphs.load(Ordering::Relaxed),
+            banded.load(Ordering::Relaxed),
+        );
+        assert!(graphs > 500, "{graphs} graphs compared");
+        assert!(banded > 50, "only {banded} graphs had a band to rank");
     }
 }
