@@ -319,6 +319,11 @@ pub struct BenchArgs {
     /// The policy of `mrta bench swarm` (as `mrta run --policy`).
     #[arg(long, default_value = "expert")]
     pub policy: String,
+    /// With `decision`: also time the numpy + scipy peer (bench/peers/decision_numpy.py, run
+    /// with python3; it needs numpy and scipy) on the same scenarios, from the start of the
+    /// episode.
+    #[arg(long)]
+    pub peer: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

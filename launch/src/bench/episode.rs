@@ -30,7 +30,7 @@ fn experts(env: &Env) -> Vec<RobotBrain> {
         .collect()
 }
 
-fn scenario(tasks: usize, robots: u32) -> Scenario {
+pub fn scenario(tasks: usize, robots: u32) -> Scenario {
     Preset::Bigcam.generate(tasks, robots, 1)
 }
 

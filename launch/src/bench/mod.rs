@@ -5,6 +5,7 @@
 
 pub mod episode;
 pub mod matching;
+pub mod peer;
 pub mod swarm;
 pub mod wire;
 
@@ -54,6 +55,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         for phase in [episode::Phase::Middle, episode::Phase::Start] {
             let rows = episode::decisions(&sizes, args.reps, phase);
             println!("{}", episode::decision_table(&rows, phase));
+            if args.peer && phase == episode::Phase::Start {
+                println!("{}", peer::table(&rows, args.reps));
+            }
         }
     }
     if all || args.what == BenchWhat::Episode {
