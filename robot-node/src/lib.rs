@@ -70,11 +70,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         spec.instantiate(args.run.seed, args.robot),
     );
     let node = Node::new(env, brain);
+    release_freed_memory();
     let handshake = Handshake {
         scenario: sha256_hex(scenario.to_json().as_bytes()),
         seed: args.run.seed,
     };
     net::runtime()?.block_on(serve(node, keys, seal, config, timeout, handshake))
+}
+
+/// Gives the memory freed by loading the policy back to the system before zenoh starts. The
+/// loading's copies of the weights (file bytes, protobuf, tract's intermediate graphs) are
+/// freed by then, but glibc keeps freed memory in the main thread's arena, where zenoh's
+/// threads (which allocate in arenas of their own) never reuse it: the process's peak RSS was
+/// the load's peak plus zenoh's. Trimmed, the peak is the larger of the two.
+#[allow(unsafe_code)]
+fn release_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns free heap pages to the system; no pointer changes.
+    unsafe {
+        libc::malloc_trim(0);
+    }
 }
 
 fn exit_on_lifeline(robot: u32) {
@@ -205,8 +220,8 @@ pub struct Handshake {
 
 /// This robot fails as its scenario schedules (SPEC 7.3): a real crash, SIGKILL to itself:
 /// no goodbye, no flush, no destructor; the world learns it from its liveliness token.
-// The one unsafe block of the workspace (which denies unsafe code): std has no way to send a
-// signal, and a crash must be a real one.
+// One of the two unsafe blocks of the workspace (which denies unsafe code; the other is
+// `release_freed_memory`): std has no way to send a signal, and a crash must be a real one.
 #[allow(unsafe_code)]
 fn crash(me: u32) -> ! {
     warn!(
