@@ -149,3 +149,121 @@ fn the_masked_softmax_sums_to_one_over_the_allowed_entries_only() {
     assert!(MaskedSoftmax::new(&scores, |_| false).is_none());
     assert!(MaskedSoftmax::new(&[f32::NEG_INFINITY, -1.0], |e| e == 0).is_none());
 }
+
+/// Issue 16's lever "one product over the whole concatenation": the GCAPS layer's
+/// `concat(9 x [1, 50, 128]) . W[1152, 128]` written three ways, timed in tract (medians of
+/// 2000 runs; the files also go to `$MRTA_LEVER_DIR`, if set, for onnxruntime):
+/// `cargo test -p mrta-policy --release -- --ignored --nocapture bench_concat_matmul_forms`.
+#[test]
+#[ignore]
+fn bench_concat_matmul_forms() {
+    use crate::contract::{Kind, TaskGraph};
+    use crate::writer::{Dim, GraphBuilder, Meta};
+    use tract_onnx::prelude::*;
+    let (n, h, parts) = (50usize, 128usize, 9usize);
+    let meta = Meta {
+        kind: Kind::Direct,
+        tasks: Size::Fixed(n),
+        robots: Size::Fixed(6),
+        task_graph: TaskGraph::Feature,
+        name: "lever".into(),
+        description: "lever".into(),
+        trained_on: "none".into(),
+        extra: Vec::new(),
+    };
+    let dims = [Dim::Fixed(1), Dim::Fixed(n as i64), Dim::Fixed(h as i64)];
+    let mut rng = crate::writer::InitRng::new(3);
+    let w: Vec<f32> = (0..parts * h * h).map(|_| rng.uniform(0.1)).collect();
+    let build = |form: &str| {
+        let mut b = GraphBuilder::new(1);
+        let xs: Vec<String> = (0..parts)
+            .map(|k| b.input(&format!("x{k}"), &dims))
+            .collect();
+        let refs: Vec<&str> = xs.iter().map(String::as_str).collect();
+        let y = match form {
+            "concat" => {
+                let cat = b.concat(&refs, 2);
+                let wt = b.tensor("w", &[parts * h, h], w.clone());
+                b.matmul(&cat, &wt)
+            }
+            "sum of products" => {
+                let mut acc: Option<String> = None;
+                for (k, x) in refs.iter().enumerate() {
+                    let wk = b.tensor("w", &[h, h], w[k * h * h..(k + 1) * h * h].to_vec());
+                    let p = b.matmul(x, &wk);
+                    acc = Some(match acc {
+                        None => p,
+                        Some(a) => b.add(&a, &p),
+                    });
+                }
+                acc.expect("parts")
+            }
+            _ => {
+                // Stacked on a new axis, then one reshape: no Concat on the product's axis.
+                let us: Vec<String> = refs.iter().map(|x| b.unsqueeze(x, &[2])).collect();
+                let ur: Vec<&str> = us.iter().map(String::as_str).collect();
+                let st = b.concat(&ur, 2);
+                let flat = b.reshape(&st, &[1, n as i64, (parts * h) as i64]);
+                let wt = b.tensor("w", &[parts * h, h], w.clone());
+                b.matmul(&flat, &wt)
+            }
+        };
+        b.output(&y, "y", &dims);
+        b.finish("lever", &meta)
+    };
+    let inputs: Vec<Tensor> = (0..parts)
+        .map(|k| {
+            let v: Vec<f32> = (0..n * h)
+                .map(|i| ((i * 7 + k * 13) % 17) as f32 / 17.0)
+                .collect();
+            Tensor::from_shape(&[1, n, h], &v).expect("tensor")
+        })
+        .collect();
+    let mut first: Option<Vec<f32>> = None;
+    for form in ["concat", "sum of products", "stacked"] {
+        let proto = build(form);
+        if let Some(dir) = std::env::var_os("MRTA_LEVER_DIR") {
+            let name = form.replace(' ', "-");
+            crate::writer::write(
+                &proto,
+                &std::path::Path::new(&dir).join(format!("{name}.onnx")),
+            )
+            .expect("write");
+        }
+        let plan = tract_onnx::onnx()
+            .model_for_proto_model(&proto)
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .expect("tract plans it");
+        let feed = || -> TVec<TValue> { inputs.iter().map(|t| t.clone().into_tvalue()).collect() };
+        let out = plan.run(feed()).expect("runs");
+        let y: Vec<f32> = out[0]
+            .try_as_plain_ram()
+            .and_then(|v| v.as_slice::<f32>())
+            .expect("f32")
+            .to_vec();
+        match &first {
+            None => first = Some(y),
+            Some(f) => {
+                let d = f
+                    .iter()
+                    .zip(&y)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f32::max);
+                assert!(d < 1e-3, "{form} computes another product: max |diff| {d}");
+            }
+        }
+        let mut times: Vec<f64> = (0..2000)
+            .map(|_| {
+                let inputs = feed();
+                let t = std::time::Instant::now();
+                std::hint::black_box(plan.run(inputs).expect("runs"));
+                t.elapsed().as_secs_f64()
+            })
+            .collect();
+        println!(
+            "{form:<16} tract median {:.1} us",
+            mrta_common::measure::median(&mut times) * 1e6
+        );
+    }
+}
