@@ -545,3 +545,57 @@ fn policy_bench_splits_a_files_decisions_into_stages() {
         "{err:#}"
     );
 }
+
+/// The decision log of an episode of `env` with the policy file at `path` on every robot.
+fn log_of(env: &mrta_common::env::Env, path: &std::path::Path) -> Vec<Decision> {
+    let spec =
+        PolicySpec::parse(path.to_str().expect("utf-8"), Sampling::default()).expect("loads");
+    let brains: Vec<RobotBrain> = (0..env.robots)
+        .map(|k| RobotBrain::new(env, k, spec.instantiate(0, k)))
+        .collect();
+    mrta_common::local::run(env, brains, &mut Quiet).decisions
+}
+
+#[test]
+fn a_resized_file_is_the_same_network_at_other_sizes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let shipped = std::path::PathBuf::from(format!(
+        "{}/../policies/capam-ppo-50x6.onnx",
+        env!("CARGO_MANIFEST_DIR")
+    ));
+    let same = dir.path().join("same.onnx");
+    let dynamic = dir.path().join("dynamic.onnx");
+    mrta_policy::tools::resize(&shipped, Size::Fixed(50), Size::Fixed(6), &same).expect("resize");
+    mrta_policy::tools::resize(&shipped, Size::Dynamic, Size::Dynamic, &dynamic).expect("resize");
+    // At its own size the resized file decides as the shipped one, decision for decision.
+    let env = small_env(Preset::Bigcam, 60, 6, 11);
+    assert_eq!(log_of(&env, &same), log_of(&env, &shipped));
+    // Dynamic: the same weights (bit for bit) and card, other sizes; on a world within 50 x 6
+    // it sees what the fixed file sees (padding is masked), so it decides alike too.
+    let read = |p: &std::path::Path| {
+        let (m, _) = mrta_policy::tools::read_model(p).expect("onnx");
+        mrta_policy::tools::trained_weights(&m).expect("trained")
+    };
+    let (s0, w0, _) = read(&shipped);
+    let (s1, w1, meta) = read(&dynamic);
+    assert_eq!(w0, w1, "the weights");
+    assert_eq!((s0.arch, s0.hyper), (s1.arch, s1.hyper));
+    assert_eq!((s1.tasks, s1.robots), (Size::Dynamic, Size::Dynamic));
+    assert!(meta.iter().any(|(k, v)| k == "mrta.resized_from"
+        && v.contains("capam-ppo-50x6.onnx")
+        && v.contains("50 x 6")));
+    assert!(
+        meta.iter().any(|(k, _)| k == "mrta.train.command"),
+        "the card is kept"
+    );
+    let small = small_env(Preset::Bigcam, 30, 4, 12);
+    assert_eq!(log_of(&small, &dynamic), log_of(&small, &shipped));
+    // A file without a learned architecture is refused, naming what is missing.
+    let expert = std::path::PathBuf::from(format!(
+        "{}/../policies/expert-incentive-bigcam.onnx",
+        env!("CARGO_MANIFEST_DIR")
+    ));
+    let err = mrta_policy::tools::resize(&expert, Size::Dynamic, Size::Dynamic, &same)
+        .expect_err("no learned architecture");
+    assert!(format!("{err:#}").contains("mrta.arch"), "{err:#}");
+}

@@ -30,6 +30,20 @@ pub enum PolicyCommand {
     /// into features, inference and matching / argmax; else of the architectures at the
     /// papers' sizes.
     Bench(BenchArgs),
+    /// Write a trained file's network again for other sizes (`dynamic`, or fixed T x R): the
+    /// same weights, a larger crop or none.
+    Resize {
+        /// The trained `.onnx` file (written by `mrta train`).
+        file: PathBuf,
+        /// Task rows: a number, or `dynamic`.
+        #[arg(long, value_parser = parse_size)]
+        tasks: Size,
+        /// Robot rows: a number, or `dynamic`.
+        #[arg(long, value_parser = parse_size)]
+        robots: Size,
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 /// `mrta policy bench`.
@@ -245,6 +259,12 @@ pub fn run(args: &PolicyArgs) -> anyhow::Result<()> {
     let text = match &args.command {
         PolicyCommand::Inspect { file } => tools::inspect(file)?,
         PolicyCommand::Write(w) => tools::write(&w.what()?, &w.out)? + "\n",
+        PolicyCommand::Resize {
+            file,
+            tasks,
+            robots,
+            out,
+        } => tools::resize(file, *tasks, *robots, out)? + "\n",
         PolicyCommand::Bench(b) => match &b.policy {
             Some(file) => tools::bench_file(file, b)?,
             None => tools::bench(b.decisions)?,

@@ -15,6 +15,7 @@ use mrta_common::measure::{median, timed, DecisionTimer};
 use mrta_common::preset::Preset;
 use mrta_common::robot::RobotBrain;
 use mrta_common::world::RobotState;
+use tract_onnx::pb;
 use tract_onnx::prelude::*;
 
 use crate::arch::{self, Arch, ArchSpec, Hyper};
@@ -359,6 +360,115 @@ fn write_op_profile(
         )?;
     }
     Ok(())
+}
+
+/// A policy file's ONNX model (without the contract's checks) and its bytes.
+pub fn read_model(file: &Path) -> anyhow::Result<(pb::ModelProto, Vec<u8>)> {
+    let bytes =
+        mrta_common::files::read_bounded(file, mrta_common::files::POLICY_FILE_MAX, "policy file")?;
+    let model = <pb::ModelProto as prost::Message>::decode(&bytes[..])
+        .map_err(|e| anyhow::anyhow!("{}: not an ONNX model: {e}", file.display()))?;
+    Ok((model, bytes))
+}
+
+/// The trained parameters of a file written by this project's writer (`w_N` and `b_N`
+/// initializers, in creation order) with its architecture, or why it has none.
+pub fn trained_weights(
+    model: &pb::ModelProto,
+) -> anyhow::Result<(ArchSpec, Vec<Vec<f32>>, Vec<(String, String)>)> {
+    let contract = crate::contract::read_contract(model)?;
+    let meta = |k: &str| {
+        contract
+            .metadata
+            .iter()
+            .find(|(key, _)| key == k)
+            .map(|(_, v)| v.clone())
+    };
+    let arch = meta("mrta.arch")
+        .and_then(|a| Arch::parse(&a))
+        .context("no learned architecture in mrta.arch (bigcam, capam or mlp)")?;
+    let hyper: Hyper = serde_json::from_str(&meta("mrta.hyper").context("no mrta.hyper")?)
+        .context("mrta.hyper")?;
+    let graph = model.graph.as_ref().context("no graph")?;
+    let is_param = |name: &str| {
+        name.split_once('_').is_some_and(|(stem, n)| {
+            (stem == "w" || stem == "b") && !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit())
+        })
+    };
+    let weights: Vec<Vec<f32>> = graph
+        .initializer
+        .iter()
+        .filter(|t| is_param(&t.name))
+        .map(|t| {
+            if !t.float_data.is_empty() {
+                t.float_data.clone()
+            } else {
+                t.raw_data
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect()
+            }
+        })
+        .collect();
+    let spec = ArchSpec {
+        arch,
+        hyper,
+        tasks: contract.tasks,
+        robots: contract.robots,
+        task_graph: contract.task_graph,
+        seed: 0,
+    };
+    Ok((spec, weights, contract.metadata))
+}
+
+/// `mrta policy resize`: `file`'s trained network built again for `tasks` x `robots` (the
+/// architectures do not depend on the sizes), its model card kept with the new sizes and a
+/// line saying where it came from.
+pub fn resize(file: &Path, tasks: Size, robots: Size, out: &Path) -> anyhow::Result<String> {
+    let (model, bytes) = read_model(file)?;
+    let (spec, weights, metadata) =
+        trained_weights(&model).with_context(|| format!("{}", file.display()))?;
+    let (from_t, from_r) = (spec.tasks, spec.robots);
+    let spec = ArchSpec {
+        tasks,
+        robots,
+        ..spec
+    };
+    let mut resized = arch::build_trained(&spec, weights).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: its weights do not fit its architecture: {e}",
+            file.display()
+        )
+    })?;
+    let sha = mrta_common::files::sha256_hex(&bytes);
+    for (key, value) in metadata {
+        if !matches!(
+            key.as_str(),
+            "mrta.tasks" | "mrta.robots" | "mrta.contract" | "mrta.kind"
+        ) {
+            writer::set_meta(&mut resized, &key, &value);
+        }
+    }
+    let name = file.file_name().map_or_else(
+        || file.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    writer::set_meta(
+        &mut resized,
+        "mrta.resized_from",
+        &format!(
+            "{name} (sha256 {sha}, {from_t} x {from_r}): the same weights at {tasks} x {robots}"
+        ),
+    );
+    let encoded = writer::encode(&resized);
+    LoadedModel::from_bytes(&encoded, &out.display().to_string())
+        .context("the resized model does not load (a bug)")?;
+    writer::write(&resized, out)?;
+    Ok(format!(
+        "wrote {} ({} bytes): {name} at {tasks} tasks x {robots} robots",
+        out.display(),
+        encoded.len()
+    ))
 }
 
 fn in_memory(spec: &ArchSpec) -> anyhow::Result<Arc<LoadedModel>> {
