@@ -576,8 +576,10 @@ fn a_resized_file_is_the_same_network_at_other_sizes() {
         let (m, _) = mrta_policy::tools::read_model(p).expect("onnx");
         mrta_policy::tools::trained_weights(&m).expect("trained")
     };
-    let (s0, w0, _) = read(&shipped);
-    let (s1, w1, meta) = read(&dynamic);
+    let a = read(&shipped);
+    let b = read(&dynamic);
+    let (s0, w0) = (a.spec, a.weights);
+    let (s1, w1, meta) = (b.spec, b.weights, b.metadata);
     assert_eq!(w0, w1, "the weights");
     assert_eq!((s0.arch, s0.hyper), (s1.arch, s1.hyper));
     assert_eq!((s1.tasks, s1.robots), (Size::Dynamic, Size::Dynamic));

@@ -371,11 +371,18 @@ pub fn read_model(file: &Path) -> anyhow::Result<(pb::ModelProto, Vec<u8>)> {
     Ok((model, bytes))
 }
 
+/// A trained file's network: its architecture (at the file's sizes), its parameters in
+/// creation order, and its metadata.
+#[derive(Debug, Clone)]
+pub struct Trained {
+    pub spec: ArchSpec,
+    pub weights: Vec<Vec<f32>>,
+    pub metadata: Vec<(String, String)>,
+}
+
 /// The trained parameters of a file written by this project's writer (`w_N` and `b_N`
 /// initializers, in creation order) with its architecture, or why it has none.
-pub fn trained_weights(
-    model: &pb::ModelProto,
-) -> anyhow::Result<(ArchSpec, Vec<Vec<f32>>, Vec<(String, String)>)> {
+pub fn trained_weights(model: &pb::ModelProto) -> anyhow::Result<Trained> {
     let contract = crate::contract::read_contract(model)?;
     let meta = |k: &str| {
         contract
@@ -418,7 +425,11 @@ pub fn trained_weights(
         task_graph: contract.task_graph,
         seed: 0,
     };
-    Ok((spec, weights, contract.metadata))
+    Ok(Trained {
+        spec,
+        weights,
+        metadata: contract.metadata,
+    })
 }
 
 /// `mrta policy resize`: `file`'s trained network built again for `tasks` x `robots` (the
@@ -426,8 +437,11 @@ pub fn trained_weights(
 /// line saying where it came from.
 pub fn resize(file: &Path, tasks: Size, robots: Size, out: &Path) -> anyhow::Result<String> {
     let (model, bytes) = read_model(file)?;
-    let (spec, weights, metadata) =
-        trained_weights(&model).with_context(|| format!("{}", file.display()))?;
+    let Trained {
+        spec,
+        weights,
+        metadata,
+    } = trained_weights(&model).with_context(|| format!("{}", file.display()))?;
     let (from_t, from_r) = (spec.tasks, spec.robots);
     let spec = ArchSpec {
         tasks,
