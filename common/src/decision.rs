@@ -53,7 +53,7 @@ pub struct Workspace {
     omega: Vec<f64>,
     /// (start, time, range, speed) of each class in `omega`.
     classes: Vec<(Point, f64, f64, f64)>,
-    /// `build_expert_graph`: each row's class; per class the columns sure to be kept and the
+    /// Each row's class; `build_expert_graph`: per class the columns sure to be kept and the
     /// columns of its band (`picks[picks_at[c]..]`: sure ones, then band ones), how many of
     /// each, and the class's edge count.
     class_of: Vec<usize>,
@@ -241,9 +241,33 @@ impl Workspace {
         let keep = self.rows.len();
         let cols = self.open.len();
         self.graph.reset(cols);
+        self.assign_classes(env);
+        for (r, row) in self.rows.iter().enumerate() {
+            let class = self.class_of[r];
+            let omega = &self.omega[class * cols..(class + 1) * cols];
+            self.graph.push_row();
+            self.candidates.clear();
+            for (c, (&i, &om)) in self.open.iter().zip(omega).enumerate() {
+                if !om.is_nan() {
+                    let w = weight(om, r, c) * tie_break(row.robot, i);
+                    self.candidates.push((w, c));
+                }
+            }
+            keep_heaviest(&mut self.candidates, keep);
+            for &(w, c) in &self.candidates {
+                self.graph.push_edge(c, w);
+            }
+        }
+    }
+
+    /// Each row's class (rows that start at the same place and time with the same range and
+    /// speed share one), and each class's expert weights in `omega` (NaN: no edge), in the
+    /// order the rows first meet them.
+    fn assign_classes(&mut self, env: &Env) {
         self.classes.clear();
         self.omega.clear();
-        for (r, row) in self.rows.iter().enumerate() {
+        self.class_of.clear();
+        for row in &self.rows {
             let key = (row.start, row.time, row.range, env.robot(row.robot).speed);
             let class = match self.classes.iter().position(|k| *k == key) {
                 Some(class) => class,
@@ -257,25 +281,7 @@ impl Workspace {
                     self.classes.len() - 1
                 }
             };
-            let omega = &self.omega[class * cols..(class + 1) * cols];
-            self.graph.push_row();
-            self.candidates.clear();
-            for (c, (&i, &om)) in self.open.iter().zip(omega).enumerate() {
-                if !om.is_nan() {
-                    let w = weight(om, r, c) * tie_break(row.robot, i);
-                    self.candidates.push((w, c));
-                }
-            }
-            if self.candidates.len() > keep {
-                let heavier =
-                    |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
-                self.candidates.select_nth_unstable_by(keep - 1, heavier);
-                self.candidates.truncate(keep);
-                self.candidates.sort_unstable_by_key(|&(_, c)| c);
-            }
-            for &(w, c) in &self.candidates {
-                self.graph.push_edge(c, w);
-            }
+            self.class_of.push(class);
         }
     }
 
@@ -294,53 +300,36 @@ impl Workspace {
         let keep = self.rows.len();
         let cols = self.open.len();
         self.graph.reset(cols);
-        self.classes.clear();
-        self.omega.clear();
-        self.class_of.clear();
+        self.assign_classes(env);
         self.picks.clear();
         self.picks_at.clear();
-        for row in &self.rows {
-            let key = (row.start, row.time, row.range, env.robot(row.robot).speed);
-            let class = match self.classes.iter().position(|k| *k == key) {
-                Some(class) => class,
-                None => {
-                    self.classes.push(key);
-                    let from = self.omega.len();
-                    self.omega.extend(
-                        self.open
-                            .iter()
-                            .map(|&i| expert_edge(env, row, i).unwrap_or(f64::NAN)),
-                    );
-                    let omega = &self.omega[from..];
-                    self.ranked.clear();
-                    self.ranked
-                        .extend(omega.iter().copied().filter(|w| !w.is_nan()));
-                    let edges = self.ranked.len();
-                    let at = self.picks.len();
-                    let (mut sure, mut band) = (0, 0);
-                    if edges > keep {
-                        let (_, &mut threshold, _) = self
-                            .ranked
-                            .select_nth_unstable_by(keep - 1, |a, b| b.total_cmp(a));
-                        let (hi, lo) = (threshold * TIE_BAND, threshold / TIE_BAND);
-                        for (c, &om) in omega.iter().enumerate() {
-                            if om > hi {
-                                self.picks.push(c as u32);
-                                sure += 1;
-                            }
-                        }
-                        for (c, &om) in omega.iter().enumerate() {
-                            if om <= hi && om >= lo {
-                                self.picks.push(c as u32);
-                                band += 1;
-                            }
-                        }
+        for class in 0..self.classes.len() {
+            let omega = &self.omega[class * cols..(class + 1) * cols];
+            self.ranked.clear();
+            self.ranked
+                .extend(omega.iter().copied().filter(|w| !w.is_nan()));
+            let edges = self.ranked.len();
+            let at = self.picks.len();
+            let (mut sure, mut band) = (0, 0);
+            if edges > keep {
+                let (_, &mut threshold, _) = self
+                    .ranked
+                    .select_nth_unstable_by(keep - 1, |a, b| b.total_cmp(a));
+                let (hi, lo) = (threshold * TIE_BAND, threshold / TIE_BAND);
+                for (c, &om) in omega.iter().enumerate() {
+                    if om > hi {
+                        self.picks.push(c as u32);
+                        sure += 1;
                     }
-                    self.picks_at.push((at, sure, band, edges));
-                    self.classes.len() - 1
                 }
-            };
-            self.class_of.push(class);
+                for (c, &om) in omega.iter().enumerate() {
+                    if om <= hi && om >= lo {
+                        self.picks.push(c as u32);
+                        band += 1;
+                    }
+                }
+            }
+            self.picks_at.push((at, sure, band, edges));
         }
         for (r, row) in self.rows.iter().enumerate() {
             let class = self.class_of[r];
@@ -357,22 +346,13 @@ impl Workspace {
                 continue;
             }
             // The band's heaviest `keep - sure`, ranked as in `build_graph`.
-            let need = keep - sure;
             self.candidates.clear();
             self.candidates.extend(
                 self.picks[at + sure..at + sure + band]
                     .iter()
                     .map(|&c| (w(c as usize), c as usize)),
             );
-            if self.candidates.len() > need {
-                let heavier =
-                    |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
-                if need > 0 {
-                    self.candidates.select_nth_unstable_by(need - 1, heavier);
-                }
-                self.candidates.truncate(need);
-                self.candidates.sort_unstable_by_key(|&(_, c)| c);
-            }
+            keep_heaviest(&mut self.candidates, keep - sure);
             // Sure columns and chosen band columns, merged in column order.
             let sure_cols = &self.picks[at..at + sure];
             let (mut i, mut j) = (0, 0);
@@ -418,6 +398,20 @@ impl Workspace {
         let w = self.graph.weight(0, col)?;
         (w > 0.0).then(|| self.open[col])
     }
+}
+
+/// Keeps the `k` heaviest of `candidates` (weight, column), ties by the lower column, in
+/// column order (they are given in column order).
+fn keep_heaviest(candidates: &mut Vec<(f64, usize)>, k: usize) {
+    if candidates.len() <= k {
+        return;
+    }
+    if k > 0 {
+        let heavier = |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
+        candidates.select_nth_unstable_by(k - 1, heavier);
+    }
+    candidates.truncate(k);
+    candidates.sort_unstable_by_key(|&(_, c)| c);
 }
 
 /// BiG-MRTA (SPEC 4.1): expert incentive, tie-break, maximum weight matching.

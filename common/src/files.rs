@@ -239,6 +239,15 @@ pub fn write_atomic(path: &Path, contents: impl AsRef<[u8]>) -> Result<(), FileE
     })
 }
 
+/// A path's file name (the whole path if it has none), as text: how a model card or a
+/// provenance line names a file without the machine's folders.
+pub fn file_name(path: &Path) -> String {
+    path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
+}
+
 /// Lower-case hex SHA-256.
 pub fn sha256_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes)

@@ -135,19 +135,18 @@ impl TdGraph {
 
     /// The name of the graph of these facts: SHA-256 hex of everything that determines it.
     fn key(facts: &[(u32, TaskFacts)], params: TdParams) -> String {
-        let mut h = Sha256::new();
-        h.update(b"mrta-td-shared/1 ");
-        h.update(env!("CARGO_PKG_VERSION").as_bytes());
-        h.update(params.radius.to_bits().to_le_bytes());
-        h.update(params.hops.to_le_bytes());
+        let mut bytes = b"mrta-td-shared/1 ".to_vec();
+        bytes.extend_from_slice(env!("CARGO_PKG_VERSION").as_bytes());
+        bytes.extend_from_slice(&params.radius.to_bits().to_le_bytes());
+        bytes.extend_from_slice(&params.hops.to_le_bytes());
         for (id, f) in facts {
-            h.update(id.to_le_bytes());
+            bytes.extend_from_slice(&id.to_le_bytes());
             for v in [f.x, f.y, f.deadline] {
-                h.update(v.to_bits().to_le_bytes());
+                bytes.extend_from_slice(&v.to_bits().to_le_bytes());
             }
-            h.update(f.demand.to_le_bytes());
+            bytes.extend_from_slice(&f.demand.to_le_bytes());
         }
-        hex(&h.finalize())
+        mrta_common::files::sha256_hex(&bytes)
     }
 
     fn new(env: &Env, facts: Vec<(u32, TaskFacts)>, params: TdParams, graph: TopoGraph) -> Self {
@@ -172,10 +171,6 @@ impl TdGraph {
         }
         self.graph.weight(i as usize, j as usize)
     }
-}
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// The graph named `key` in `dir`: read, or made by `compute` and written, under the lock.

@@ -202,10 +202,31 @@ pub fn bench_model(
     decisions: usize,
 ) -> anyhow::Result<BenchLine> {
     let env = Env::new(&Preset::Bigcam.generate(tasks, robots, 1));
+    let (mut seconds, fallbacks) = time_decisions(model, &env, decisions, None);
+    Ok(BenchLine {
+        label: model.contract.name.clone(),
+        tasks,
+        robots,
+        decisions: seconds.len(),
+        median_s: median(&mut seconds),
+        fallbacks,
+    })
+}
+
+/// `model` on every robot of a local episode of `env`: the compute time of up to `decisions`
+/// decisions after each robot's first (a warm-up that sizes buffers and tract's states), and
+/// the fallbacks. With `stages`, each policy records its stage times there, from the first
+/// measured decision on (what the warm-up left is replaced by `stages`' value at the start).
+fn time_decisions(
+    model: &Arc<LoadedModel>,
+    env: &Env,
+    decisions: usize,
+    stages: Option<(&Arc<std::sync::Mutex<StageTimes>>, StageTimes)>,
+) -> (Vec<f64>, u64) {
     let total = Arc::new(AtomicU64::new(0));
-    let brains: Vec<RobotBrain> = (0..robots)
+    let brains: Vec<RobotBrain> = (0..env.robots)
         .map(|k| {
-            let p = OnnxPolicy::new(
+            let mut p = OnnxPolicy::new(
                 model.clone(),
                 "bench".into(),
                 1,
@@ -213,27 +234,28 @@ pub fn bench_model(
                 Sampling::default(),
                 total.clone(),
             );
-            RobotBrain::new(&env, k, Box::new(p))
+            if let Some((st, _)) = &stages {
+                p.time_stages(Arc::clone(st));
+            }
+            RobotBrain::new(env, k, Box::new(p))
         })
         .collect();
-    let mut engine = LocalEngine::new(&env, brains);
+    let mut engine = LocalEngine::new(env, brains);
     let mut timer = DecisionTimer::default();
     timer.seconds.reserve(decisions);
-    // Warm-up: every robot's first decision (sizes buffers and tract's states).
     let mut warm = 0;
-    while warm < robots as usize && engine.step(&mut timer) {
+    while warm < env.robots as usize && engine.step(&mut timer) {
         warm += 1;
     }
     timer.seconds.clear();
+    if let Some((st, start)) = stages {
+        *st.lock().unwrap_or_else(|e| e.into_inner()) = start;
+    }
     while timer.seconds.len() < decisions && engine.step(&mut timer) {}
-    Ok(BenchLine {
-        label: model.contract.name.clone(),
-        tasks,
-        robots,
-        decisions: timer.seconds.len(),
-        median_s: median(&mut timer.seconds),
-        fallbacks: total.load(std::sync::atomic::Ordering::Relaxed),
-    })
+    (
+        timer.seconds,
+        total.load(std::sync::atomic::Ordering::Relaxed),
+    )
 }
 
 /// `mrta policy bench --policy FILE`: the file's decisions on a generated scenario, each split
@@ -244,34 +266,12 @@ pub fn bench_file(path: &Path, args: &crate::cli::BenchArgs) -> anyhow::Result<S
         anyhow::bail!("--tasks, --robots and --decisions must be >= 1");
     }
     let env = Env::new(&args.preset.generate(args.tasks, args.robots, args.seed));
-    let total = Arc::new(AtomicU64::new(0));
     let stages = Arc::new(std::sync::Mutex::new(StageTimes::default()));
-    let brains: Vec<RobotBrain> = (0..args.robots)
-        .map(|k| {
-            let mut p = OnnxPolicy::new(
-                model.clone(),
-                "bench".into(),
-                1,
-                k,
-                Sampling::default(),
-                total.clone(),
-            );
-            p.time_stages(Arc::clone(&stages));
-            RobotBrain::new(&env, k, Box::new(p))
-        })
-        .collect();
-    let mut engine = LocalEngine::new(&env, brains);
-    let mut timer = DecisionTimer::default();
-    let mut warm = 0;
-    while warm < args.robots as usize && engine.step(&mut timer) {
-        warm += 1;
-    }
-    timer.seconds.clear();
-    *stages.lock().unwrap_or_else(|e| e.into_inner()) = StageTimes {
+    let start = StageTimes {
         by_node: args.ops.then(Vec::new),
         ..StageTimes::default()
     };
-    while timer.seconds.len() < args.decisions && engine.step(&mut timer) {}
+    let (seconds, fallbacks) = time_decisions(&model, &env, args.decisions, Some((&stages, start)));
     let mut st = stages.lock().unwrap_or_else(|e| e.into_inner()).clone();
     let mut s = String::new();
     writeln!(s, "policy file {} (sha256 {})", model.source, model.sha256)?;
@@ -282,9 +282,9 @@ pub fn bench_file(path: &Path, args: &crate::cli::BenchArgs) -> anyhow::Result<S
         args.tasks,
         args.robots,
         args.seed,
-        timer.seconds.len(),
+        seconds.len(),
         st.inference.len(),
-        total.load(std::sync::atomic::Ordering::Relaxed)
+        fallbacks
     )?;
     let what = match model.contract.kind {
         Kind::Incentive => "matching",
@@ -463,10 +463,7 @@ pub fn resize(file: &Path, tasks: Size, robots: Size, out: &Path) -> anyhow::Res
             writer::set_meta(&mut resized, &key, &value);
         }
     }
-    let name = file.file_name().map_or_else(
-        || file.display().to_string(),
-        |n| n.to_string_lossy().into_owned(),
-    );
+    let name = mrta_common::files::file_name(file);
     writer::set_meta(
         &mut resized,
         "mrta.resized_from",

@@ -127,12 +127,21 @@ pub struct Checkpoint {
 /// binary layout has no room for new fields).
 pub const CHECKPOINT_FORMAT: &str = "mrta-train-checkpoint-2";
 
-/// The format string a checkpoint starts with (its first field), read alone so that a file of
-/// another version is named as such rather than misread.
-pub fn checkpoint_format(bytes: &[u8]) -> Option<String> {
-    postcard::take_from_bytes::<String>(bytes)
-        .ok()
-        .map(|(format, _)| format)
+/// Refuses, by name, a checkpoint of another version of the `current` format (its family:
+/// `current` without the version number). The format string is a checkpoint's first field,
+/// read alone: the rest of an older file would be misread, not refused.
+pub fn refuse_other_version(bytes: &[u8], path: &Path, current: &str) -> anyhow::Result<()> {
+    let family = current.trim_end_matches(|c: char| c.is_ascii_digit());
+    if let Ok((format, _)) = postcard::take_from_bytes::<String>(bytes) {
+        if format != current && format.starts_with(family) {
+            anyhow::bail!(
+                "checkpoint {}: format {format:?}, this build reads {current:?} (a checkpoint \
+                 of an older build: resume it with that build, or train again)",
+                path.display()
+            );
+        }
+    }
+    Ok(())
 }
 
 impl Checkpoint {
@@ -142,15 +151,7 @@ impl Checkpoint {
             mrta_common::files::POLICY_FILE_MAX,
             "checkpoint",
         )?;
-        if let Some(format) = checkpoint_format(&bytes)
-            .filter(|f| f != CHECKPOINT_FORMAT && f.starts_with("mrta-train-checkpoint-"))
-        {
-            anyhow::bail!(
-                "checkpoint {}: format {format:?}, this build reads {CHECKPOINT_FORMAT:?} (a \
-                 checkpoint of an older build: resume it with that build, or train again)",
-                path.display()
-            );
-        }
+        refuse_other_version(&bytes, path, CHECKPOINT_FORMAT)?;
         let c: Checkpoint = postcard::from_bytes(&bytes).map_err(|e| {
             anyhow::anyhow!(
                 "checkpoint {}: not a {CHECKPOINT_FORMAT} file ({e})",

@@ -48,10 +48,7 @@ pub fn write_curve(
 /// How a model card names a file: its name alone (a run's files sit together, and the shipped
 /// ones together in `policies/`), never the path of the machine that trained it.
 pub fn card_file(path: &Path) -> String {
-    path.file_name().map_or_else(
-        || path.display().to_string(),
-        |n| n.to_string_lossy().into_owned(),
-    )
+    mrta_common::files::file_name(path)
 }
 
 /// The command line as a model card records it: the program as `mrta`, and each argument that

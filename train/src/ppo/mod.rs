@@ -158,15 +158,7 @@ impl PpoCheckpoint {
             mrta_common::files::POLICY_FILE_MAX,
             "checkpoint",
         )?;
-        if let Some(format) = crate::imitate::checkpoint_format(&bytes)
-            .filter(|f| f != PPO_CHECKPOINT_FORMAT && f.starts_with("mrta-train-ppo-checkpoint-"))
-        {
-            anyhow::bail!(
-                "checkpoint {}: format {format:?}, this build reads {PPO_CHECKPOINT_FORMAT:?} \
-                 (a checkpoint of an older build: resume it with that build, or train again)",
-                path.display()
-            );
-        }
+        crate::imitate::refuse_other_version(&bytes, path, PPO_CHECKPOINT_FORMAT)?;
         let c: PpoCheckpoint = postcard::from_bytes(&bytes)
             .ok()
             .filter(|c: &PpoCheckpoint| c.format == PPO_CHECKPOINT_FORMAT)
