@@ -902,3 +902,124 @@ fn analyze_topology_writes_the_operator_of_every_task() {
     );
     assert!(!bad.exists(), "no file after a refusal");
 }
+
+#[test]
+fn solve_writes_a_plan_that_replays_to_its_claim_and_refuses_bad_input() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scenario = path(dir.path(), "s.json");
+    let plan_path = path(dir.path(), "plan.json");
+    ok(&mrta(&[
+        "generate",
+        "--preset",
+        "capamtd",
+        "--tasks",
+        "6",
+        "--robots",
+        "2",
+        "--seed",
+        "3",
+        "--out",
+        s(&scenario),
+    ]));
+    let out = mrta(&[
+        "solve",
+        "--scenario",
+        s(&scenario),
+        "--time-limit",
+        "30",
+        "--out",
+        s(&plan_path),
+    ]);
+    ok(&out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("tasks done") && err.contains("expert"),
+        "{err}"
+    );
+    let text = std::fs::read_to_string(&plan_path).expect("plan");
+    let plan = mrta_exact::Plan::from_json(&text).expect("a plan file");
+    // Exactly the fields, in its order.
+    let value: serde_json::Value = serde_json::from_str(&text).expect("json");
+    assert_eq!(value.as_object().expect("object").len(), 6, "{text}");
+    let at: Vec<usize> = [
+        "format",
+        "tasks_done",
+        "optimal",
+        "bound",
+        "seconds",
+        "routes",
+    ]
+    .iter()
+    .map(|k| text.find(&format!("\"{k}\":")).expect("field"))
+    .collect();
+    assert!(at.windows(2).all(|w| w[0] < w[1]), "{text}");
+    assert!(text.contains("\"format\": \"mrta-ct-plan/1\""));
+    let sc = mrta_common::files::read_scenario(&scenario).expect("scenario");
+    let env = mrta_common::env::Env::new(&sc);
+    let r = mrta_exact::replay(&env, &plan.routes).expect("the plan keeps the rules");
+    assert_eq!(r.tasks_done, plan.tasks_done);
+    assert!(plan.optimal && plan.bound == plan.tasks_done, "{text}");
+    assert_eq!(plan.routes.len(), 2);
+    // To standard output without --out; the summary goes to standard error.
+    let out = mrta(&["solve", "--scenario", s(&scenario), "-q"]);
+    ok(&out);
+    let again =
+        mrta_exact::Plan::from_json(&String::from_utf8_lossy(&out.stdout)).expect("stdout plan");
+    assert_eq!(again.tasks_done, plan.tasks_done);
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("tasks done"));
+    // Refusals name the input and leave no file.
+    let none = path(dir.path(), "none.json");
+    let missing = path(dir.path(), "missing.json");
+    refused(
+        &["solve", "--scenario", s(&missing), "--out", s(&none)],
+        1,
+        &["--scenario", "missing.json"],
+        &none,
+    );
+    for bad in ["0", "-1", "nan", "1e9", "x"] {
+        let limit = format!("--time-limit={bad}");
+        refused(
+            &[
+                "solve",
+                "--scenario",
+                s(&scenario),
+                &limit,
+                "--out",
+                s(&none),
+            ],
+            2,
+            &["--time-limit"],
+            &none,
+        );
+    }
+    let big = path(dir.path(), "big.json");
+    ok(&mrta(&[
+        "generate",
+        "--preset",
+        "capamtd",
+        "--tasks",
+        "500",
+        "--robots",
+        "60",
+        "--out",
+        s(&big),
+    ]));
+    refused(
+        &["solve", "--scenario", s(&big), "--out", s(&none)],
+        1,
+        &["big.json", "too large"],
+        &none,
+    );
+    no_temporary_files(dir.path());
+    let help = String::from_utf8_lossy(&mrta(&["solve", "--help"]).stdout).into_owned();
+    for word in [
+        "--scenario",
+        "--time-limit",
+        "--out",
+        "mrta-ct-plan/1",
+        "bound",
+        "expert",
+    ] {
+        assert!(help.contains(word), "help names {word}: {help}");
+    }
+}

@@ -726,3 +726,73 @@ fn online_and_mixed_variants_are_drawn_like_mrta_run_draws_them() {
     assert!(t.contains("cell 12x4") && t.contains("has 3 robots"), "{t}");
     assert!(!dir.path().join("never").exists());
 }
+
+#[test]
+fn exact_runs_in_small_cells_and_adds_the_optimality_gap() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("e");
+    ok(&mrta_bounded(&[
+        "eval",
+        "--cells",
+        "6x2,30x2",
+        "--samples",
+        "2",
+        "-q",
+        "--preset",
+        "capamtd",
+        "--engine",
+        "local",
+        "--methods",
+        "expert,exact",
+        "--exact-time-limit",
+        "30",
+        "--out",
+        s(&out),
+    ]));
+    let (header, rows) = read_csv(&out.join("results.csv"));
+    assert_eq!(header, COLUMNS);
+    let bound_col = COLUMNS
+        .iter()
+        .position(|c| *c == "bound")
+        .expect("bound column");
+    // 6x2: both methods on both scenarios; 30x2: above 25 tasks, the expert only.
+    let labels: Vec<(&str, &str)> = rows
+        .iter()
+        .map(|r| (r[0].as_str(), r[2].as_str()))
+        .collect();
+    assert_eq!(
+        labels,
+        [
+            ("6x2", "expert"),
+            ("6x2", "exact"),
+            ("6x2", "expert"),
+            ("6x2", "exact"),
+            ("30x2", "expert"),
+            ("30x2", "expert")
+        ]
+    );
+    for pair in rows[..4].chunks(2) {
+        let (expert, exact) = (&pair[0], &pair[1]);
+        assert_eq!(expert[bound_col], "");
+        let done: u64 = exact[4].parse().expect("done");
+        let bound: u64 = exact[bound_col].parse().expect("bound");
+        assert!(bound >= done);
+        assert!(
+            done >= expert[4].parse::<u64>().expect("expert done"),
+            "{pair:?}"
+        );
+        assert_eq!(exact[6], "0", "no decisions");
+    }
+    let sum = json(&out.join("summary.json"));
+    let o = &sum["cells"][0]["optimality"];
+    assert_eq!(o["exact"], "exact");
+    assert_eq!(o["n"], 2);
+    assert_eq!(o["gaps"]["expert"]["n"], 2);
+    assert!(o["gaps"]["expert"]["points"].as_f64().expect("points") >= 0.0);
+    assert!(sum["cells"][1].get("optimality").is_none());
+    let md = std::fs::read_to_string(out.join("report.md")).expect("report");
+    assert!(
+        md.contains("Optimality gap") && md.contains("9.4 %"),
+        "{md}"
+    );
+}

@@ -24,6 +24,10 @@ pub enum Command {
     Generate(GenerateArgs),
     /// Run one episode and write its result file (docs/spec.md section 5).
     Run(RunArgs),
+    /// The offline optimum of a small scenario: the plan that completes the most tasks,
+    /// proven optimal or the best found with an upper bound (our exact search, started from
+    /// the expert's episode; docs/exact.md).
+    Solve(SolveArgs),
     /// Write an episode viewer: one self-contained HTML file (data and code inline, loads
     /// nothing) that replays a result on its scenario: robots moving along their legs, tasks
     /// served or missed, comm links, a timeline (docs/view.md).
@@ -160,6 +164,44 @@ impl PresetArgs {
         s.validate()?;
         Ok(s)
     }
+}
+
+/// `--time-limit`: seconds, finite, > 0 and at most a week.
+pub fn parse_time_limit(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 604_800.0 => Ok(v),
+        _ => Err(format!(
+            "expected seconds, a number above 0 and at most 604800, got {s:?}"
+        )),
+    }
+}
+
+#[derive(Debug, Args)]
+#[command(after_help = "\
+The plan file (JSON, \"format\": \"mrta-ct-plan/1\"): tasks_done, optimal, bound, seconds and \
+routes, one list of stops {node, arrive, deliver} per robot, node 0 the depot. tasks_done is \
+what replaying the plan under the world rules gives, and never less than the expert's episode \
+(run seed --seed). optimal is true when the search proved that no plan completes more tasks; \
+otherwise bound is an upper bound (the energy bound). Communication limits are ignored: the \
+plan is centralised, with full information. For alike robots and tasks known from the start \
+(no SPEC 7 fleets, releases or failures). Method, sizes and limits: docs/exact.md.")]
+pub struct SolveArgs {
+    /// Scenario file (JSON, docs/spec.md section 1).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Wall-clock limit of the whole solve, seconds; at the limit the best plan found is
+    /// written with the bound.
+    #[arg(long, value_parser = parse_time_limit, default_value = "60")]
+    pub time_limit: f64,
+    /// Run seed of the expert episode the search starts from.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Plan file to write (whole or not at all) [default: standard output].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print no summary.
+    #[arg(long, short)]
+    pub quiet: bool,
 }
 
 #[derive(Debug, Args)]

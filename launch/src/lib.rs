@@ -5,6 +5,7 @@ pub mod bench;
 pub mod cli;
 pub mod eval;
 pub mod run;
+pub mod solve;
 pub mod swarm;
 pub mod topology;
 pub mod view;
@@ -33,6 +34,7 @@ pub fn run_cli(args: cli::Cli) -> anyhow::Result<()> {
     match command {
         Command::Generate(a) => run::generate(&a),
         Command::Run(a) => run::run(&a).map(|_| ()),
+        Command::Solve(a) => solve::run(&a).map(|_| ()),
         Command::View(a) => view::run(&a),
         Command::Key(a) => run::write_key(&a),
         Command::RobotsCopy(a) => run::robots_copy(&a),

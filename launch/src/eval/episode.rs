@@ -11,30 +11,57 @@ use mrta_policy::{PolicySpec, Sampling};
 
 use crate::cli::Engine;
 
+/// The method name of the offline optimum (`mrta solve`).
+pub const EXACT: &str = "exact";
+
+/// The offline optimum runs on cells of at most this many tasks; larger cells leave it out.
+pub const EXACT_MAX_TASKS: usize = 25;
+
+/// What a method runs.
+enum Kind {
+    /// A policy, on the engine of the evaluation.
+    Policy(PolicySpec),
+    /// The offline optimum of `mrta solve` (mrta-exact), under a time limit per scenario.
+    Exact,
+}
+
 /// A method, loaded and checked: its `--policy` value and what it parsed to.
 pub struct Method {
     /// The column `method` of results.csv.
     pub label: String,
-    /// The `mrta run --policy` value.
+    /// The `mrta run --policy` value, or `exact`.
     pub policy: String,
-    spec: PolicySpec,
+    kind: Kind,
 }
 
 impl Method {
     /// Parses and loads `policy` as `mrta run --policy` does (greedy: a per-robot config may
-    /// set `sample`); a bad name or file is refused here, before any episode runs.
+    /// set `sample`), or takes `exact`; a bad name or file is refused here, before any
+    /// episode runs.
     pub fn load(label: &str, policy: &str) -> anyhow::Result<Method> {
-        let spec = PolicySpec::parse(policy, Sampling::default())?;
+        let kind = if policy == EXACT {
+            Kind::Exact
+        } else {
+            Kind::Policy(PolicySpec::parse(policy, Sampling::default())?)
+        };
         Ok(Method {
             label: label.to_string(),
             policy: policy.to_string(),
-            spec,
+            kind,
         })
+    }
+
+    /// Whether this is the offline optimum.
+    pub fn is_exact(&self) -> bool {
+        matches!(self.kind, Kind::Exact)
     }
 
     /// Refuses a per-robot config that names a robot the cell does not have.
     pub fn check_robots(&self, robots: u32) -> anyhow::Result<()> {
-        Ok(self.spec.check_robots(robots)?)
+        match &self.kind {
+            Kind::Policy(spec) => Ok(spec.check_robots(robots)?),
+            Kind::Exact => Ok(()),
+        }
     }
 }
 
@@ -51,6 +78,9 @@ pub struct Measured {
     pub decide_s_median: f64,
     /// Wall time of the whole episode (for the swarm: processes started to all exited).
     pub episode_s: f64,
+    /// The offline optimum only: the solver's upper bound on tasks done (= tasks_done when
+    /// proven optimal).
+    pub bound: Option<u64>,
 }
 
 /// Why an episode has no result.
@@ -72,8 +102,20 @@ pub fn run_episode(
     seed: u64,
     engine: Engine,
     drill: bool,
+    exact_time_limit: f64,
 ) -> Result<Measured, Failure> {
     let started = Instant::now();
+    let spec = match &method.kind {
+        Kind::Policy(spec) => spec,
+        Kind::Exact => {
+            if drill {
+                return Err(Failure::Error(
+                    "failure drill (--drill-fail): this episode was made to fail".into(),
+                ));
+            }
+            return run_exact(scenario, seed, exact_time_limit);
+        }
+    };
     let (done, total, decisions, mut times) = match engine {
         Engine::Local => {
             if drill {
@@ -81,7 +123,6 @@ pub fn run_episode(
                     "failure drill (--drill-fail): this episode was made to fail".into(),
                 ));
             }
-            let spec = &method.spec;
             let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 crate::run::run_local_with(scenario, &|s, k| spec.instantiate(s, k), seed, false)
             }));
@@ -109,7 +150,7 @@ pub fn run_episode(
                 })?;
             // As `mrta run`: every robot-node must have run what this process loaded.
             for (k, name) in run.result.produced_by.policies.iter().enumerate() {
-                let want = method.spec.policy_name(k as u32);
+                let want = spec.policy_name(k as u32);
                 if *name != want {
                     return Err(Failure::Error(format!(
                         "robot-node {k} ran policy {name:?}, expected {want:?}"
@@ -139,6 +180,38 @@ pub fn run_episode(
         decide_s_total,
         decide_s_median: median(&mut times),
         episode_s,
+        bound: None,
+    })
+}
+
+/// The offline optimum of `scenario` (the expert's warm start with run seed `seed`): its
+/// plan's tasks done, its bound, the solve time as the decision time of one decision-free
+/// episode.
+fn run_exact(scenario: &Scenario, seed: u64, time_limit: f64) -> Result<Measured, Failure> {
+    let started = Instant::now();
+    let env = mrta_common::env::Env::new(scenario);
+    let opts = mrta_exact::Options {
+        time_limit,
+        seed,
+        ..mrta_exact::Options::default()
+    };
+    let solved = mrta_exact::solve(&env, &opts)
+        .map_err(|e| Failure::Error(one_line(&format!("exact: {e}"))))?;
+    let total = env.num_tasks() as u64;
+    let done = solved.plan.tasks_done as u64;
+    Ok(Measured {
+        completion_rate: if total == 0 {
+            0.0
+        } else {
+            done as f64 / total as f64
+        },
+        tasks_done: done,
+        tasks_total: total,
+        decisions: 0,
+        decide_s_total: solved.plan.seconds,
+        decide_s_median: f64::NAN,
+        episode_s: started.elapsed().as_secs_f64(),
+        bound: Some(solved.plan.bound as u64),
     })
 }
 

@@ -82,9 +82,15 @@ pub struct EvalArgs {
     pub scenarios: Option<PathBuf>,
     /// Comma-separated methods: anything `mrta run --policy` takes (expert, feas-rnd,
     /// FILE.onnx, CONFIG.json), optionally named `NAME=SPEC`; the label is NAME, else the
-    /// policy's name (the file stem for files). Tests compare every pair.
+    /// policy's name (the file stem for files). Tests compare every pair. `exact` is the
+    /// offline optimum of `mrta solve` (see --exact-time-limit): it runs in the cells of at
+    /// most 25 tasks only, and adds the optimality gap of every method to the report.
     #[arg(long, default_value = "expert,feas-rnd")]
     pub methods: String,
+    /// Time limit of method `exact` per scenario, seconds (one thread per solve; --jobs
+    /// solves run at once).
+    #[arg(long, value_parser = crate::cli::parse_time_limit, default_value = "60")]
+    pub exact_time_limit: f64,
     /// Scenarios per cell (both papers: 100). A later run with more samples and --resume
     /// keeps the rows it has: sample i's seed does not depend on --samples.
     #[arg(long, default_value_t = 100, conflicts_with = "scenarios")]
@@ -138,6 +144,7 @@ struct Sample {
 
 struct CellPlan {
     name: String,
+    tasks: usize,
     robots: u32,
     samples: Vec<Sample>,
 }
@@ -164,6 +171,9 @@ impl Plan {
         for (c, cell) in self.cells.iter().enumerate() {
             for s in 0..cell.samples.len() {
                 for m in 0..self.methods.len() {
+                    if self.methods[m].is_exact() && cell.tasks > episode::EXACT_MAX_TASKS {
+                        continue;
+                    }
                     jobs.push(Job {
                         cell: c,
                         sample: s,
@@ -311,6 +321,7 @@ fn draw(
         }
         plans.push(CellPlan {
             name: c.to_string(),
+            tasks: c.tasks,
             robots,
             samples,
         });
@@ -360,6 +371,7 @@ fn read_dir(dir: &Path, seed: u64) -> anyhow::Result<Vec<CellPlan>> {
         .into_iter()
         .map(|(cell, list)| CellPlan {
             name: cell.to_string(),
+            tasks: cell.tasks,
             robots: cell.robots,
             samples: list
                 .into_iter()
@@ -514,6 +526,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                     sample.seed,
                     args.engine,
                     drill,
+                    args.exact_time_limit,
                 );
                 if tx.send((job, outcome)).is_err() {
                     break;

@@ -186,6 +186,52 @@ fn timing_table(summary: &Summary) -> Block {
     Block::Table(header, rows)
 }
 
+/// The gap of every method to the offline optimum, in the cells where `exact` ran.
+fn optimality_table(summary: &Summary) -> Option<Block> {
+    let mut rows = Vec::new();
+    for cell in &summary.cells {
+        let Some(o) = &cell.optimality else { continue };
+        let exact = format!(
+            "{}/{} proven; done {} / bound {}",
+            o.proven,
+            o.n,
+            num(o.tasks_done_mean, 2),
+            num(o.bound_mean, 2)
+        );
+        for m in &summary.meta.methods {
+            let Some(g) = o.gaps.get(&m.label) else {
+                continue;
+            };
+            rows.push(vec![
+                cell.cell.clone(),
+                m.label.clone(),
+                g.n.to_string(),
+                pct(g.gap),
+                pct(g.gap_to_bound),
+                g.points
+                    .map_or("-".into(), |x| format!("{:+.2}", unsign_zero(100.0 * x))),
+                exact.clone(),
+            ]);
+        }
+    }
+    (!rows.is_empty()).then(|| {
+        Block::Table(
+            [
+                "cell",
+                "method",
+                "n",
+                "gap to exact's plan (%)",
+                "gap to exact's bound (%)",
+                "exact - method (points)",
+                "exact (mean tasks)",
+            ]
+            .map(String::from)
+            .to_vec(),
+            rows,
+        )
+    })
+}
+
 fn headline(summary: &Summary) -> Option<Block> {
     let mut rows = Vec::new();
     for (cell, fam, paper) in PAPER_COMPLETION {
@@ -265,6 +311,22 @@ pub fn document(summary: &Summary) -> Vec<Block> {
     for cell in &summary.cells {
         doc.push(Block::Para(format!("**{}**", cell.cell)));
         doc.push(completion_table(cell, summary));
+    }
+    if let Some(b) = optimality_table(summary) {
+        doc.push(Block::Heading(
+            "Optimality gap (the offline optimum)".into(),
+        ));
+        doc.push(Block::Para(
+            "Method `exact` is `mrta solve`: a centralised, full-information plan (our exact search \
+             over task sets, under a time limit per scenario, never worse than the expert; \
+             docs/exact.md). Gap = 1 - tasks done / exact's tasks done, averaged over the \
+             scenarios both finished (those where exact completes nothing left out): where \
+             exact stopped at its time limit this underestimates the gap to the optimum, and \
+             the gap to exact's bound overestimates it. The CAPAM-TD paper: BIGMRTA within \
+             9.4 % of the optimum (a MINLP with Gurobi, 200-360 s per instance at 25 tasks)."
+                .into(),
+        ));
+        doc.push(b);
     }
     doc.push(Block::Heading(
         "Decision time (the BiG-CAM paper's Table I)".into(),

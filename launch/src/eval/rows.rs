@@ -1,4 +1,5 @@
 //! results.csv: one row per episode, written whole and flushed, read back for `--resume`.
+//! A file written before the `bound` column existed (11 columns) is read as well.
 
 use std::fmt::Write as _;
 
@@ -6,8 +7,9 @@ use super::episode::Measured;
 
 /// The columns, in order. The ten columns come first, exactly; `error` follows: empty
 /// for a finished episode, the error chain (one line) for a failed one, whose measured
-/// columns are empty.
-pub const COLUMNS: [&str; 11] = [
+/// columns are empty; then `bound`: the offline optimum's upper bound on tasks done (method
+/// `exact` only, empty otherwise).
+pub const COLUMNS: [&str; 12] = [
     "cell",
     "scenario",
     "method",
@@ -19,7 +21,11 @@ pub const COLUMNS: [&str; 11] = [
     "decide_s_median",
     "episode_s",
     "error",
+    "bound",
 ];
+
+/// The columns before `bound` was added.
+const OLD_COLUMNS: usize = 11;
 
 /// One episode's row.
 #[derive(Clone, Debug, PartialEq)]
@@ -87,6 +93,10 @@ impl Row {
                 field(&mut out, &e.replace(['\n', '\r'], " "));
             }
         }
+        out.push(',');
+        if let Ok(Measured { bound: Some(b), .. }) = &self.outcome {
+            let _ = write!(out, "{b}");
+        }
         out.push('\n');
         out
     }
@@ -94,7 +104,7 @@ impl Row {
     /// Parses one line (without its line break) written by [`Row::line`].
     pub fn parse(line: &str) -> Result<Row, String> {
         let f = split(line)?;
-        if f.len() != COLUMNS.len() {
+        if f.len() != COLUMNS.len() && f.len() != OLD_COLUMNS {
             return Err(format!(
                 "{} fields, expected {} ({})",
                 f.len(),
@@ -122,6 +132,13 @@ impl Row {
                 decide_s_total: num(7)?,
                 decide_s_median: num(8)?,
                 episode_s: num(9)?,
+                bound: match f.get(11).map(String::as_str) {
+                    None | Some("") => None,
+                    Some(b) => Some(
+                        b.parse()
+                            .map_err(|_| format!("column bound: {b:?} is not a whole number"))?,
+                    ),
+                },
             })
         } else {
             Err(f[10].clone())
@@ -181,7 +198,11 @@ pub struct Existing {
 
 /// Reads a results.csv written by `mrta eval`; the error names the line.
 pub fn read(text: &str) -> Result<Existing, String> {
-    let Some(rest) = text.strip_prefix(header().as_str()) else {
+    let old_header = format!("{}\n", COLUMNS[..OLD_COLUMNS].join(","));
+    let Some(rest) = text
+        .strip_prefix(header().as_str())
+        .or_else(|| text.strip_prefix(old_header.as_str()))
+    else {
         return Err(format!(
             "the first line is not the header {:?}",
             COLUMNS.join(",")
@@ -216,6 +237,7 @@ mod tests {
             decide_s_total: 1.25e-5,
             decide_s_median: f64::NAN,
             episode_s: 0.003,
+            bound: None,
         }
     }
 
@@ -228,7 +250,7 @@ mod tests {
             outcome: Ok(measured()),
         };
         let line = ok.line();
-        assert!(line.ends_with(",\n"), "{line}");
+        assert!(line.ends_with(",,\n"), "{line}");
         let back = Row::parse(line.trim_end_matches('\n')).expect("parse");
         let (Ok(a), Ok(b)) = (&ok.outcome, &back.outcome) else {
             panic!("outcome")
@@ -242,6 +264,25 @@ mod tests {
         };
         let back = Row::parse(failed.line().trim_end_matches('\n')).expect("parse");
         assert_eq!(back, failed);
+        // The offline optimum's bound; and a row of the 11-column files.
+        let mut m = measured();
+        m.decide_s_median = 0.5;
+        m.bound = Some(7);
+        let exact = Row {
+            outcome: Ok(m),
+            ..failed.clone()
+        };
+        let line = exact.line();
+        assert!(line.ends_with(",,7\n"), "{line}");
+        assert_eq!(
+            Row::parse(line.trim_end_matches('\n')).expect("parse"),
+            exact
+        );
+        let old = line.strip_suffix(",7\n").expect("bound last");
+        let back = Row::parse(old).expect("old row");
+        assert_eq!(back.outcome.expect("ok").bound, None);
+        let old_file = format!("{}\n{old}\n", COLUMNS[..OLD_COLUMNS].join(","));
+        assert_eq!(read(&old_file).expect("old file").rows.len(), 1);
     }
 
     #[test]

@@ -62,6 +62,32 @@ pub struct PairTest {
     pub welch_p: Option<f64>,
 }
 
+/// One method against the offline optimum (method `exact`) in one cell, over the scenarios
+/// both finished. Gaps are fractions: `gap` is 1 - done / exact's done (a lower estimate of
+/// the gap to the optimum when exact stopped at its time limit), `gap_to_bound` is
+/// 1 - done / exact's bound (an upper estimate); scenarios where the divisor is 0 are left
+/// out of that mean. `points` is exact's completion minus this method's.
+#[derive(Clone, Debug, Serialize)]
+pub struct Gap {
+    pub n: usize,
+    pub gap: Option<f64>,
+    pub gap_to_bound: Option<f64>,
+    pub points: Option<f64>,
+}
+
+/// The offline optimum in one cell and every other method's gap to it.
+#[derive(Clone, Debug, Serialize)]
+pub struct Optimality {
+    /// The label of the `exact` method.
+    pub exact: String,
+    pub n: usize,
+    /// Scenarios where exact proved its plan optimal (tasks done = bound).
+    pub proven: usize,
+    pub tasks_done_mean: Option<f64>,
+    pub bound_mean: Option<f64>,
+    pub gaps: BTreeMap<String, Gap>,
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct CellSummary {
     pub cell: String,
@@ -71,6 +97,9 @@ pub struct CellSummary {
     pub timing: BTreeMap<String, Timing>,
     /// Failed episodes per method label (absent: none).
     pub failed: BTreeMap<String, usize>,
+    /// Present when method `exact` ran in this cell.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub optimality: Option<Optimality>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -115,7 +144,64 @@ fn timing(done: &BTreeMap<&str, &super::episode::Measured>) -> Timing {
     }
 }
 
+/// The mean of `f(exact, other)` over the scenarios both finished where it is defined.
+fn paired_mean(
+    exact: &BTreeMap<&str, &super::episode::Measured>,
+    other: &BTreeMap<&str, &super::episode::Measured>,
+    f: impl Fn(&super::episode::Measured, &super::episode::Measured) -> Option<f64>,
+) -> Option<f64> {
+    let v: Vec<f64> = exact
+        .iter()
+        .filter_map(|(s, e)| other.get(s).and_then(|o| f(e, o)))
+        .collect();
+    stats::mean(&v)
+}
+
+fn optimality(
+    labels: &[String],
+    exact: usize,
+    done: &[BTreeMap<&str, &super::episode::Measured>],
+) -> Option<Optimality> {
+    let e = &done[exact];
+    if e.is_empty() {
+        return None;
+    }
+    let bound = |m: &super::episode::Measured| m.bound.unwrap_or(m.tasks_done);
+    let mut gaps = BTreeMap::new();
+    for (i, l) in labels.iter().enumerate() {
+        if i == exact {
+            continue;
+        }
+        let o = &done[i];
+        gaps.insert(
+            l.clone(),
+            Gap {
+                n: e.keys().filter(|s| o.contains_key(*s)).count(),
+                gap: paired_mean(e, o, |e, o| {
+                    (e.tasks_done > 0).then(|| 1.0 - o.tasks_done as f64 / e.tasks_done as f64)
+                }),
+                gap_to_bound: paired_mean(e, o, |e, o| {
+                    (bound(e) > 0).then(|| 1.0 - o.tasks_done as f64 / bound(e) as f64)
+                }),
+                points: paired_mean(e, o, |e, o| Some(e.completion_rate - o.completion_rate)),
+            },
+        );
+    }
+    Some(Optimality {
+        exact: labels[exact].clone(),
+        n: e.len(),
+        proven: e.values().filter(|m| bound(m) == m.tasks_done).count(),
+        tasks_done_mean: stats::mean(&e.values().map(|m| m.tasks_done as f64).collect::<Vec<_>>()),
+        bound_mean: stats::mean(&e.values().map(|m| bound(m) as f64).collect::<Vec<_>>()),
+        gaps,
+    })
+}
+
 pub fn build(meta: Meta, cells: &[String], rows: &[Row]) -> Summary {
+    let exact = meta
+        .methods
+        .iter()
+        .position(|m| m.policy == super::episode::EXACT);
     let labels: Vec<String> = meta.methods.iter().map(|m| m.label.clone()).collect();
     let mut out = Vec::new();
     for cell in cells {
@@ -173,6 +259,7 @@ pub fn build(meta: Meta, cells: &[String], rows: &[Row]) -> Summary {
                 .map(|(i, l)| (l.clone(), timing(&done[i])))
                 .collect(),
             failed,
+            optimality: exact.and_then(|x| optimality(&labels, x, &done)),
         });
     }
     Summary {
