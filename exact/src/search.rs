@@ -15,7 +15,7 @@
 //! - robots are identical: a state is the remaining demands and the multiset of the times the
 //!   robots are back at the depot; a state whose whole subtree failed is remembered.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 use std::time::Instant;
 
 use mrta_common::env::Env;
@@ -188,44 +188,23 @@ impl<'e> Instance<'e> {
     /// Every order of at most `size` tasks that is on time from t = 0 and keeps the range
     /// test at every stop, grouped by set; `None` past `budget` orders.
     fn enumerate(&self, size: usize, budget: u64) -> Option<(Vec<TripSet>, u64)> {
-        let max_range = self.env.robot(0).max_range;
-        let mut by_mask: HashMap<u64, Vec<Order>> = HashMap::new();
-        let mut count = 0u64;
-        // (sequence, legs, time, range left)
-        let mut stack: Vec<(Vec<u8>, Vec<f64>, f64, f64)> =
-            vec![(Vec::new(), Vec::new(), 0.0, max_range)];
-        while let Some((seq, legs, t, left)) = stack.pop() {
-            if seq.len() == size {
-                continue;
-            }
-            let here = seq.last().map_or(self.env.depot, |&l| self.pos(l));
-            for j in 0..self.tasks.len() as u8 {
-                if seq.contains(&j) {
-                    continue;
-                }
-                let leg = here.dist(self.pos(j));
-                let arrive = self.arrival(t, leg);
-                if arrive > self.tasks[j as usize].deadline || leg + self.to_depot(j) > left {
-                    continue;
-                }
-                count += 1;
-                if count > budget {
-                    return None;
-                }
-                let mut s2 = seq.clone();
-                s2.push(j);
-                let mut l2 = legs.clone();
-                l2.push(leg);
-                let order = self.order_of(&s2, &l2);
-                let mask = s2.iter().fold(0u64, |m, &i| m | 1 << i);
-                by_mask.entry(mask).or_default().push(order);
-                stack.push((s2, l2, arrive, left - leg));
-            }
+        let mut walk = Walk {
+            by_mask: HashMap::new(),
+            count: 0,
+            budget,
+            size,
+            seq: Vec::with_capacity(size),
+            legs: Vec::with_capacity(size),
+        };
+        if !self.extend(&mut walk, 0.0, self.env.robot(0).max_range) {
+            return None;
         }
-        let mut trips: Vec<TripSet> = by_mask
+        let mut trips: Vec<TripSet> = walk
+            .by_mask
             .into_iter()
             .map(|(mask, mut orders)| {
-                orders.sort_by(|a, b| a.duration.total_cmp(&b.duration));
+                // By duration, ties by sequence: the same list whatever the walk's order.
+                orders.sort_by(|a, b| a.duration.total_cmp(&b.duration).then(a.seq.cmp(&b.seq)));
                 let mut kept: Vec<Order> = Vec::new();
                 for o in orders {
                     // Dropped only when a kept, no longer order is on time from clearly later
@@ -239,7 +218,49 @@ impl<'e> Instance<'e> {
             })
             .collect();
         trips.sort_by_key(|t| (t.mask.count_ones(), t.mask));
-        Some((trips, count))
+        Some((trips, walk.count))
+    }
+
+    /// Extends `walk.seq` (arrived at time `t` with `left` km of range) by every next task;
+    /// false once past the budget.
+    fn extend(&self, walk: &mut Walk, t: f64, left: f64) -> bool {
+        if walk.seq.len() == walk.size {
+            return true;
+        }
+        let here = walk.seq.last().map_or(self.env.depot, |&l| self.pos(l));
+        let mask = walk.seq.iter().fold(0u64, |m, &i| m | 1 << i);
+        for j in 0..self.tasks.len() as u8 {
+            if mask & 1 << j != 0 {
+                continue;
+            }
+            let leg = here.dist(self.pos(j));
+            let arrive = self.arrival(t, leg);
+            if arrive > self.tasks[j as usize].deadline || leg + self.to_depot(j) > left {
+                continue;
+            }
+            walk.count += 1;
+            if walk.count > walk.budget {
+                return false;
+            }
+            walk.seq.push(j);
+            walk.legs.push(leg);
+            let order = self.order_of(&walk.seq, &walk.legs);
+            let kept = walk.by_mask.entry(mask | 1 << j).or_default();
+            // Most sets have few useful orders: a dominated one is not even stored.
+            if !kept
+                .iter()
+                .any(|k| k.duration <= order.duration && k.latest >= order.latest + 1e-9)
+            {
+                kept.push(order);
+            }
+            let ok = self.extend(walk, arrive, left - leg);
+            walk.seq.pop();
+            walk.legs.pop();
+            if !ok {
+                return false;
+            }
+        }
+        true
     }
 
     fn order_of(&self, seq: &[u8], legs: &[f64]) -> Order {
@@ -360,7 +381,14 @@ impl<'e> Instance<'e> {
 
     /// Decides whether a plan completes every task of `set` (local mask), using the trip sets
     /// of at most `max_size` tasks, within `budget` search nodes and until `until`.
-    pub fn feasible(&mut self, set: u64, max_size: usize, budget: u64, until: Instant) -> Outcome {
+    pub fn feasible(
+        &mut self,
+        set: u64,
+        max_size: usize,
+        budget: u64,
+        until: Instant,
+        strategy: Strategy,
+    ) -> Outcome {
         let sets: Vec<usize> = (0..self.trips.len())
             .filter(|&s| {
                 let m = self.trips[s].mask;
@@ -378,7 +406,9 @@ impl<'e> Instance<'e> {
             budget,
             until,
             stopped: false,
-            failed: HashSet::new(),
+            failed: HashMap::new(),
+            remembered: 0,
+            strategy,
             path: vec![Vec::new(); self.robots],
         };
         let mut free = vec![0.0; self.robots];
@@ -422,8 +452,21 @@ impl Iterator for Bits {
     }
 }
 
+/// The state of [`Instance::enumerate`].
+struct Walk {
+    by_mask: HashMap<u64, Vec<Order>>,
+    count: u64,
+    budget: u64,
+    size: usize,
+    seq: Vec<u8>,
+    legs: Vec<f64>,
+}
+
 /// States remembered as failed, at most (then no more are added).
 const MEMO_LIMIT: usize = 2_000_000;
+
+/// Failed states remembered per vector of remaining demands, at most.
+const MEMO_PER_DEMAND: usize = 32;
 
 struct Search<'a, 'e> {
     inst: &'a Instance<'e>,
@@ -432,8 +475,41 @@ struct Search<'a, 'e> {
     budget: u64,
     until: Instant,
     stopped: bool,
-    failed: HashSet<Vec<u64>>,
+    /// Failed states: per vector of remaining demands, the sorted times the robots were back.
+    failed: HashMap<Vec<u32>, Vec<Vec<f64>>>,
+    remembered: usize,
+    strategy: Strategy,
     path: Vec<Vec<Trip>>,
+}
+
+/// The order in which a feasibility search tries a robot's trips. Every strategy tries every
+/// trip (the search stays exact); they differ in which plan they meet first, so a set that
+/// one misses within a node budget another may find.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Strategy {
+    /// Trips with the most urgent open task first (least slack: deadline minus travel from
+    /// the depot), then the most units per second.
+    Urgent,
+    /// The most units per second first.
+    Rate,
+    /// Trips with the most urgent open task first, then the earliest return.
+    UrgentShort,
+    /// As `Urgent`, with each trip set's rate scaled by a factor in [0.5, 1.5) drawn from
+    /// the set and the seed: a restart that meets other plans first.
+    Noisy(u64),
+}
+
+impl Strategy {
+    pub const ALL: [Strategy; 3] = [Strategy::Urgent, Strategy::Rate, Strategy::UrgentShort];
+
+    /// A factor in [0.5, 1.5) from the trip set `s` and `seed` (SplitMix64's finaliser).
+    fn noise(seed: u64, s: usize) -> f64 {
+        let mut z = seed ^ (s as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        0.5 + (z >> 11) as f64 / (1u64 << 53) as f64
+    }
 }
 
 struct Candidate {
@@ -446,17 +522,32 @@ struct Candidate {
 }
 
 impl Search<'_, '_> {
-    fn key(r: &[u32], free: &[f64]) -> Vec<u64> {
-        let mut f: Vec<u64> = free.iter().map(|x| x.to_bits()).collect();
-        // Non-negative floats (and +inf) order as their bits.
-        f.sort_unstable();
-        let mut key = Vec::with_capacity(f.len() + r.len().div_ceil(2));
-        key.extend(f);
-        key.extend(
-            r.chunks(2)
-                .map(|c| u64::from(c[0]) | u64::from(*c.get(1).unwrap_or(&0)) << 32),
-        );
-        key
+    /// The remaining demands as a memo key (the free times are compared, not hashed).
+    fn key(r: &[u32]) -> Vec<u32> {
+        r.to_vec()
+    }
+
+    /// Whether a state with these demands and robots back no earlier than some failed one's
+    /// (both sorted; +inf for a robot that stopped) is known to fail: a robot back later can do
+    /// nothing that it could not do back earlier (waiting never helps).
+    fn known_failed(&self, key: &[u32], sorted: &[f64]) -> bool {
+        self.failed.get(key).is_some_and(|list| {
+            list.iter()
+                .any(|f| f.iter().zip(sorted).all(|(a, b)| a <= b))
+        })
+    }
+
+    fn remember_failed(&mut self, key: Vec<u32>, sorted: Vec<f64>) {
+        if self.remembered >= MEMO_LIMIT {
+            return;
+        }
+        let list = self.failed.entry(key).or_default();
+        // The new state dominates those it is no later than: they go.
+        list.retain(|f| !sorted.iter().zip(f).all(|(a, b)| a <= b));
+        if list.len() < MEMO_PER_DEMAND {
+            list.push(sorted);
+            self.remembered += 1;
+        }
     }
 
     /// Whether the robots, back at the depot at `free` (+inf: stopped), can still deliver `r`
@@ -479,8 +570,10 @@ impl Search<'_, '_> {
         if !self.inst.energy_ok(r, open, &working) {
             return false;
         }
-        let key = Self::key(r, free);
-        if self.failed.contains(&key) {
+        let key = Self::key(r);
+        let mut sorted = free.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        if self.known_failed(&key, &sorted) {
             return false;
         }
         // The robot back first (the lowest index among ties: robots are alike).
@@ -529,8 +622,8 @@ impl Search<'_, '_> {
             }
             found
         };
-        if !found && !self.stopped && self.failed.len() < MEMO_LIMIT {
-            self.failed.insert(key);
+        if !found && !self.stopped {
+            self.remember_failed(key, sorted);
         }
         found
     }
@@ -578,7 +671,21 @@ impl Search<'_, '_> {
                 })
             });
         }
-        out.sort_by(|a, b| b.urgent.cmp(&a.urgent).then(b.rate.total_cmp(&a.rate)));
+        match self.strategy {
+            Strategy::Urgent => {
+                out.sort_by(|a, b| b.urgent.cmp(&a.urgent).then(b.rate.total_cmp(&a.rate)))
+            }
+            Strategy::Rate => out.sort_by(|a, b| b.rate.total_cmp(&a.rate)),
+            Strategy::UrgentShort => {
+                out.sort_by(|a, b| b.urgent.cmp(&a.urgent).then(a.end.total_cmp(&b.end)))
+            }
+            Strategy::Noisy(seed) => {
+                for c in &mut out {
+                    c.rate *= Strategy::noise(seed, c.set);
+                }
+                out.sort_by(|a, b| b.urgent.cmp(&a.urgent).then(b.rate.total_cmp(&a.rate)))
+            }
+        }
         out
     }
 }

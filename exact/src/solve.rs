@@ -6,7 +6,7 @@ use mrta_common::env::Env;
 
 use crate::expert;
 use crate::plan::{earliest_arrivals, replay, Plan, PlanError, Stop, PLAN_FORMAT};
-use crate::search::{Bits, Instance, InstanceError, Outcome, Trip};
+use crate::search::{Bits, Instance, InstanceError, Outcome, Strategy, Trip};
 
 /// How to solve.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -17,6 +17,8 @@ pub struct Options {
     pub seed: u64,
     /// Search nodes one feasibility check of the local search may take.
     pub probe_nodes: u64,
+    /// Restarts of a local-search probe with noisy trip orders, after the three fixed ones.
+    pub restarts: u64,
     /// Trip orders the instance may enumerate (past it, trips are limited to fewer tasks and
     /// no proof is possible).
     pub sequence_budget: u64,
@@ -28,6 +30,7 @@ impl Default for Options {
             time_limit: 60.0,
             seed: 0,
             probe_nodes: 4000,
+            restarts: 3,
             sequence_budget: 20_000_000,
         }
     }
@@ -114,10 +117,16 @@ pub fn solve(env: &Env, opts: &Options) -> Result<Solved, SolveError> {
         if !inst.energy_ok(&demands(inst), set, &vec![0.0; inst.robots]) {
             return None;
         }
-        match inst.feasible(set, PROBE_SIZE, opts.probe_nodes, until) {
-            Outcome::Found(trips) => Some(trips),
-            _ => None,
-        }
+        let restarts = (0..opts.restarts).map(Strategy::Noisy);
+        Strategy::ALL
+            .into_iter()
+            .chain(restarts)
+            .find_map(|strategy| {
+                match inst.feasible(set, PROBE_SIZE, opts.probe_nodes, until, strategy) {
+                    Outcome::Found(trips) => Some(trips),
+                    _ => None,
+                }
+            })
     };
     'improve: while best < root_bound && Instant::now() < until {
         for &i in by_cost.iter().filter(|&&i| best_set & 1 << i == 0) {
@@ -174,7 +183,19 @@ pub fn solve(env: &Env, opts: &Options) -> Result<Solved, SolveError> {
                 if !inst.energy_ok(&demands(&inst), set, &vec![0.0; inst.robots]) {
                     continue;
                 }
-                match inst.feasible(set, inst.max_size, u64::MAX, until) {
+                // Quick looks first by each strategy; then the exhaustive search.
+                let quick = Strategy::ALL.into_iter().find_map(|strategy| {
+                    match inst.feasible(set, inst.max_size, opts.probe_nodes, until, strategy) {
+                        Outcome::Found(trips) => Some(Outcome::Found(trips)),
+                        Outcome::Infeasible => Some(Outcome::Infeasible),
+                        Outcome::Unknown => None,
+                    }
+                });
+                let outcome = match quick {
+                    Some(o) => o,
+                    None => inst.feasible(set, inst.max_size, u64::MAX, until, Strategy::Urgent),
+                };
+                match outcome {
                     Outcome::Infeasible => {}
                     Outcome::Found(trips) => {
                         (best_set, best_routes, best) = accept(env, &inst, set, &trips)?;
