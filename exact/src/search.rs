@@ -35,7 +35,7 @@ pub struct Task {
     pub out: f64,
     /// A lower bound on the robot time per unit delivered to this task: 2 out / capacity
     /// (a trip carries at most `capacity` units and lasts at least the round trip to each task
-    /// it visits).
+    /// it visits), sharpened when every trip is known (`sharpen_unit_costs`).
     pub unit_cost: f64,
 }
 
@@ -169,7 +169,35 @@ impl<'e> Instance<'e> {
                 break;
             }
         }
+        if inst.complete {
+            inst.sharpen_unit_costs();
+        }
         Ok(inst)
+    }
+
+    /// With every trip known, a unit delivered to task i costs at least the least, over the
+    /// trip sets T that contain i, of T's shortest duration over the most units T can carry,
+    /// min(capacity, sum of T's demands): a trip that carries L units is charged at most
+    /// L x (its duration / L), its duration. Never below 2 out / capacity, and well above it
+    /// for a task whose small demand cannot fill a trip alone and has no partner nearby.
+    /// Only valid when the trip family is complete (docs/exact.md).
+    fn sharpen_unit_costs(&mut self) {
+        let mut best: Vec<f64> = vec![f64::INFINITY; self.tasks.len()];
+        for set in &self.trips {
+            let Some(shortest) = set.orders.first() else {
+                continue;
+            };
+            let load: u32 = Bits(set.mask).map(|i| self.tasks[i].demand).sum();
+            let per_unit = shortest.duration / f64::from(load.min(self.capacity));
+            for i in Bits(set.mask) {
+                best[i] = best[i].min(per_unit);
+            }
+        }
+        for (t, b) in self.tasks.iter_mut().zip(best) {
+            // Every useful task is a trip set of its own, so `b` is finite; the max keeps the
+            // plain bound should rounding put it a hair below.
+            t.unit_cost = t.unit_cost.max(b);
+        }
     }
 
     fn pos(&self, local: u8) -> mrta_common::geom::Point {
