@@ -10,7 +10,7 @@ pub mod search;
 pub mod solve;
 
 pub use plan::{replay, Plan, Stop, PLAN_FORMAT};
-pub use solve::{solve, Options, Solved};
+pub use solve::{solve, solve_reporting, Options, Solved};
 
 #[cfg(test)]
 mod tests;

@@ -79,6 +79,16 @@ const PROBE_SIZE: usize = 3;
 /// Solves `env`: the plan that completes the most tasks, proven optimal or the best found in
 /// the time limit with an upper bound, never worse than the expert's episode.
 pub fn solve(env: &Env, opts: &Options) -> Result<Solved, SolveError> {
+    solve_reporting(env, opts, &mut |_| {})
+}
+
+/// [`solve`], telling `progress` of each better plan and of the start of the proof (one line
+/// each, for a user watching a long solve).
+pub fn solve_reporting(
+    env: &Env,
+    opts: &Options,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Solved, SolveError> {
     let started = Instant::now();
     let until = started + Duration::from_secs_f64(opts.time_limit.max(0.0));
     if env.mixed {
@@ -101,6 +111,18 @@ pub fn solve(env: &Env, opts: &Options) -> Result<Solved, SolveError> {
         .fold(0, |m, i| m | 1 << i);
     let mut best_routes = expert_routes;
     let mut best = expert_replay.tasks_done;
+    progress(&format!(
+        "{} useful tasks, {} trip sets{}; the expert's plan: {best} tasks; bound {root_bound}",
+        inst.tasks.len(),
+        inst.trips.len(),
+        if inst.complete { "" } else { " (not all)" }
+    ));
+    let better = |best: usize, how: &str, progress: &mut dyn FnMut(&str)| {
+        progress(&format!(
+            "a plan of {best} tasks ({how}) after {:.1} s",
+            started.elapsed().as_secs_f64()
+        ))
+    };
 
     // Local search: add a task to the best set, or trade one for two.
     let n = inst.tasks.len();
@@ -132,6 +154,7 @@ pub fn solve(env: &Env, opts: &Options) -> Result<Solved, SolveError> {
         for &i in by_cost.iter().filter(|&&i| best_set & 1 << i == 0) {
             if let Some(trips) = probe(&mut inst, best_set | 1 << i) {
                 (best_set, best_routes, best) = accept(env, &inst, best_set | 1 << i, &trips)?;
+                better(best, "local search", progress);
                 continue 'improve;
             }
         }
@@ -152,6 +175,7 @@ pub fn solve(env: &Env, opts: &Options) -> Result<Solved, SolveError> {
                     let set = base | 1 << i | 1 << i2;
                     if let Some(trips) = probe(&mut inst, set) {
                         (best_set, best_routes, best) = accept(env, &inst, set, &trips)?;
+                        better(best, "local search", progress);
                         continue 'improve;
                     }
                 }
@@ -174,6 +198,10 @@ pub fn solve(env: &Env, opts: &Options) -> Result<Solved, SolveError> {
     } else {
         'prove: loop {
             let k = best + 1;
+            progress(&format!(
+                "proof: deciding every set of {k} tasks ({:.1} s; refuting all proves {best})",
+                started.elapsed().as_secs_f64()
+            ));
             let mut refuted = true;
             for set in Subsets::new(n, k) {
                 if Instant::now() >= until {
@@ -199,6 +227,7 @@ pub fn solve(env: &Env, opts: &Options) -> Result<Solved, SolveError> {
                     Outcome::Infeasible => {}
                     Outcome::Found(trips) => {
                         (best_set, best_routes, best) = accept(env, &inst, set, &trips)?;
+                        better(best, "proof search", progress);
                         if best >= root_bound {
                             optimal = true;
                             status = format!("optimal: the energy bound is {root_bound}");

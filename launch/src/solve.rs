@@ -17,7 +17,13 @@ pub fn run(args: &SolveArgs) -> anyhow::Result<Solved> {
         seed: args.seed,
         ..Options::default()
     };
-    let solved = mrta_exact::solve(&env, &opts)
+    let quiet = args.quiet;
+    let mut progress = |line: &str| {
+        if !quiet {
+            eprintln!("mrta solve: {line}");
+        }
+    };
+    let solved = mrta_exact::solve_reporting(&env, &opts, &mut progress)
         .with_context(|| format!("--scenario {}", args.scenario.display()))?;
     let json = solved.plan.to_json();
     match &args.out {
