@@ -1,7 +1,8 @@
 //! Solve times, plans and bounds of `mrta solve` on the capamtd draws of `mrta eval`.
 //!
 //! `cargo run --release -p mrta-exact --example measure -- CELLS SEEDS SECONDS`, e.g.
-//! `-- 8x2,12x2,25x2 3 300`: for each cell (tasks x robots) the first SEEDS evaluation seeds
+//! `-- 8x2,12x2,25x2 3 300` (optionally then the probe budget and the restarts, e.g.
+//! `4000 3`, the defaults): for each cell (tasks x robots) the first SEEDS evaluation seeds
 //! (10000000, 10000001, ...: the scenarios of `mrta generate --preset capamtd --tasks N
 //! --robots M --seed S`), one solve each with a limit of SECONDS, one line per solve.
 
@@ -14,6 +15,16 @@ fn main() {
     let cells = args.first().map_or("8x2", String::as_str);
     let seeds: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1);
     let seconds: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(60.0);
+    let defaults = Options::default();
+    // Optional: the local search's node budget per probe and its noisy restarts.
+    let probe_nodes: u64 = args
+        .get(3)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(defaults.probe_nodes);
+    let restarts: u64 = args
+        .get(4)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(defaults.restarts);
     println!("cell\tseed\tuseful\ttrip_sets\tcomplete\texpert\tplan\tbound\toptimal\tseconds\tsearches\tnodes\tstatus");
     for cell in cells.split(',') {
         let (n, m) = cell.split_once('x').expect("cells look like 25x2");
@@ -22,7 +33,9 @@ fn main() {
             let env = Env::new(&Preset::Capamtd.generate(n, m, seed));
             let opts = Options {
                 time_limit: seconds,
-                ..Options::default()
+                probe_nodes,
+                restarts,
+                ..defaults
             };
             let s = solve(&env, &opts).expect("solve");
             println!(
