@@ -20,8 +20,9 @@ use std::time::Instant;
 
 use mrta_common::env::Env;
 
-/// Tasks an instance may hold (task sets are bit masks).
-pub const MAX_TASKS: usize = 64;
+/// Tasks an instance may hold (task sets are 64-bit masks, and the proof's enumeration of
+/// sets needs a spare bit).
+pub const MAX_TASKS: usize = 63;
 
 /// A task that some trip can serve on time ("useful": reachable by its deadline from the
 /// depot at t = 0, and with the way back within the range).
@@ -128,7 +129,9 @@ impl<'e> Instance<'e> {
             .filter_map(|id| {
                 let t = env.task(id);
                 let out = env.arrival(0, 0.0, t.to_depot);
-                let useful = out <= t.deadline && t.to_depot + t.to_depot <= values.max_range;
+                // Lenient by a hair: a task kept that no trip can serve only costs time.
+                let useful = out <= t.deadline + slack(t.deadline)
+                    && t.to_depot + t.to_depot <= values.max_range * (1.0 + 1e-12);
                 useful.then(|| Task {
                     id,
                     demand: t.demand,
@@ -341,7 +344,8 @@ impl<'e> Instance<'e> {
         let mut tmax = 0.0f64;
         for i in Bits(open) {
             let t = &self.tasks[i];
-            if self.arrival(first, self.to_depot(i as u8)) > t.deadline {
+            // The direct leg, with a margin: a path through other tasks can be an ulp faster.
+            if self.arrival(first, self.to_depot(i as u8)) > t.deadline + slack(t.deadline) {
                 return false;
             }
             tmax = tmax.max(t.out);
@@ -452,6 +456,11 @@ impl<'e> Instance<'e> {
             Outcome::Infeasible
         }
     }
+}
+
+/// A rounding margin for a comparison with a deadline, s.
+fn slack(deadline: f64) -> f64 {
+    1e-9 * deadline.abs().max(1.0)
 }
 
 /// The bits of a mask, lowest first.
@@ -675,11 +684,14 @@ impl Search<'_, '_> {
             if set.mask & !open != 0 {
                 continue;
             }
+            // The earliest return from this start among the orders on time (not the shortest
+            // from t = 0, which rounding could put an ulp behind).
             let Some((o, end)) = set
                 .orders
                 .iter()
                 .enumerate()
-                .find_map(|(o, order)| inst.run_order(order, start).map(|e| (o, e)))
+                .filter_map(|(o, order)| inst.run_order(order, start).map(|e| (o, e)))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
             else {
                 continue;
             };

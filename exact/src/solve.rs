@@ -50,6 +50,8 @@ pub enum SolveError {
     ExpertReplay(PlanError),
     #[error("a plan of the search fails its replay (a bug): {0}")]
     SearchReplay(PlanError),
+    #[error("a plan of the search does not complete task {0} on replay, which it claimed (a bug)")]
+    SearchClaim(u32),
 }
 
 /// What else a report may want besides the plan.
@@ -287,7 +289,9 @@ fn accept(
 ) -> Result<(u64, Vec<Vec<Stop>>, usize), SolveError> {
     let routes = routes_of(env, inst, trips);
     let r = replay(env, &routes).map_err(SolveError::SearchReplay)?;
-    debug_assert!(Bits(set).all(|i| r.done[inst.tasks[i].id as usize - 1]));
+    if let Some(i) = Bits(set).find(|&i| !r.done[inst.tasks[i].id as usize - 1]) {
+        return Err(SolveError::SearchClaim(inst.tasks[i].id));
+    }
     Ok((set, routes, r.tasks_done))
 }
 
@@ -328,6 +332,7 @@ pub struct Subsets {
 
 impl Subsets {
     pub fn new(n: usize, k: usize) -> Self {
+        // n < 64: the step below needs a bit above the highest element.
         let next = (k <= n && n < 64).then(|| Bits::full(k));
         Subsets { next, n }
     }

@@ -17,7 +17,7 @@ use crate::solve::{solve, Options, SolveError, Subsets};
 /// deadline, with the range test of the plan rules at every task stop), reduced to what the
 /// deliveries depend on, the multiset of each trip's task set; then every combination of one
 /// route per robot, scored by the largest set of tasks whose demand the trips can cover.
-/// Shares nothing with the MILP but the distance formula and the world's travel arithmetic.
+/// Shares nothing with the search but the distance formula and the world's travel arithmetic.
 mod brute {
     use super::*;
 
@@ -352,6 +352,10 @@ fn subsets_and_bits_enumerate_what_they_say() {
             .collect();
         assert_eq!(all, want, "{n} choose {k}");
     }
+    // At the largest instance (63 tasks), by count.
+    assert_eq!(Subsets::new(63, 1).count(), 63);
+    assert_eq!(Subsets::new(63, 62).count(), 63);
+    assert_eq!(Subsets::new(63, 63).count(), 1);
     assert_eq!(Bits(0b1011_0001).collect::<Vec<_>>(), vec![0, 4, 5, 7]);
     assert_eq!(Bits::full(64), u64::MAX);
 }
