@@ -795,4 +795,24 @@ fn exact_runs_in_small_cells_and_adds_the_optimality_gap() {
         md.contains("Optimality gap") && md.contains("9.4 %"),
         "{md}"
     );
+    // Only cells above 25 tasks: refused before anything is written.
+    let none = dir.path().join("none");
+    let refused = mrta_bounded(&[
+        "eval",
+        "--cells",
+        "30x2",
+        "--samples",
+        "1",
+        "--methods",
+        "expert,exact",
+        "--out",
+        s(&none),
+    ]);
+    assert!(!refused.status.success());
+    let err = text(&refused);
+    assert!(
+        err.contains("at most 25 tasks") && err.contains("30x2"),
+        "{err}"
+    );
+    assert!(!none.exists(), "no output folder after a refusal");
 }

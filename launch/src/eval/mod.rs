@@ -469,6 +469,32 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     } else {
         BTreeMap::new()
     };
+    if let Some(exact) = plan.methods.iter().find(|m| m.is_exact()) {
+        let large: Vec<&str> = plan
+            .cells
+            .iter()
+            .filter(|c| c.tasks > episode::EXACT_MAX_TASKS)
+            .map(|c| c.name.as_str())
+            .collect();
+        if large.len() == plan.cells.len() {
+            anyhow::bail!(
+                "--methods: {} (the offline optimum) runs in cells of at most {} tasks, and no \
+                 cell here is that small ({})",
+                exact.label,
+                episode::EXACT_MAX_TASKS,
+                large.join(", ")
+            );
+        }
+        if !large.is_empty() && !args.quiet {
+            eprintln!(
+                "mrta eval: {} (the offline optimum) runs in cells of at most {} tasks only; \
+                 not in {}",
+                exact.label,
+                episode::EXACT_MAX_TASKS,
+                large.join(", ")
+            );
+        }
+    }
     // Everything is checked: from here on, files are written.
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create --out {}", args.out.display()))?;
