@@ -105,6 +105,9 @@ pub struct Instance<'e> {
     pub sequences: u64,
     /// Local task indices by deadline, earliest first.
     by_deadline: Vec<u8>,
+    /// Every task's whole demand, and every robot at the depot at t = 0: the start state.
+    demands: Vec<u32>,
+    at_start: Vec<f64>,
     pub counters: Counters,
 }
 
@@ -159,6 +162,8 @@ impl<'e> Instance<'e> {
             complete: false,
             sequences: 0,
             by_deadline,
+            demands: tasks.iter().map(|t| t.demand).collect(),
+            at_start: vec![0.0; env.robots as usize],
             counters: Counters::default(),
             tasks,
         };
@@ -377,6 +382,11 @@ impl<'e> Instance<'e> {
         true
     }
 
+    /// The energy condition for the whole demand of `set` from the start state.
+    pub fn passes_at_start(&self, set: u64) -> bool {
+        self.energy_ok(&self.demands, set, &self.at_start)
+    }
+
     /// The most tasks whose whole demand passes the energy condition from the start (every
     /// robot at the depot at t = 0): an upper bound on the tasks any plan completes. The
     /// condition is one capacity per deadline on the sum of `demand x unit_cost` over the
@@ -559,11 +569,6 @@ struct Candidate {
 }
 
 impl Search<'_, '_> {
-    /// The remaining demands as a memo key (the free times are compared, not hashed).
-    fn key(r: &[u32]) -> Vec<u32> {
-        r.to_vec()
-    }
-
     /// Whether a state with these demands and robots back no earlier than some failed one's
     /// (both sorted; +inf for a robot that stopped) is known to fail: a robot back later can do
     /// nothing that it could not do back earlier (waiting never helps).
@@ -607,7 +612,8 @@ impl Search<'_, '_> {
         if !self.inst.energy_ok(r, open, &working) {
             return false;
         }
-        let key = Self::key(r);
+        // The memo key: the remaining demands (free times are compared, not hashed).
+        let key = r.to_vec();
         let mut sorted = free.to_vec();
         sorted.sort_by(f64::total_cmp);
         if self.known_failed(&key, &sorted) {

@@ -138,7 +138,7 @@ pub fn solve_reporting(
         v
     };
     let probe = |inst: &mut Instance, set: u64| -> Option<Vec<Vec<Trip>>> {
-        if !inst.energy_ok(&demands(inst), set, &vec![0.0; inst.robots]) {
+        if !inst.passes_at_start(set) {
             return None;
         }
         let restarts = (0..opts.restarts).map(Strategy::Noisy);
@@ -155,7 +155,8 @@ pub fn solve_reporting(
     'improve: while best < root_bound && Instant::now() < until {
         for &i in by_cost.iter().filter(|&&i| best_set & 1 << i == 0) {
             if let Some(trips) = probe(&mut inst, best_set | 1 << i) {
-                (best_set, best_routes, best) = accept(env, &inst, best_set | 1 << i, &trips)?;
+                best_set |= 1 << i;
+                (best_routes, best) = accept(env, &inst, best_set, &trips)?;
                 better(best, "local search", progress);
                 continue 'improve;
             }
@@ -176,7 +177,8 @@ pub fn solve_reporting(
                     }
                     let set = base | 1 << i | 1 << i2;
                     if let Some(trips) = probe(&mut inst, set) {
-                        (best_set, best_routes, best) = accept(env, &inst, set, &trips)?;
+                        best_set = set;
+                        (best_routes, best) = accept(env, &inst, set, &trips)?;
                         better(best, "local search", progress);
                         continue 'improve;
                     }
@@ -210,7 +212,7 @@ pub fn solve_reporting(
                     refuted = false;
                     break;
                 }
-                if !inst.energy_ok(&demands(&inst), set, &vec![0.0; inst.robots]) {
+                if !inst.passes_at_start(set) {
                     continue;
                 }
                 // Quick looks first by each strategy; then the exhaustive search.
@@ -228,7 +230,7 @@ pub fn solve_reporting(
                 match outcome {
                     Outcome::Infeasible => {}
                     Outcome::Found(trips) => {
-                        (best_set, best_routes, best) = accept(env, &inst, set, &trips)?;
+                        (best_routes, best) = accept(env, &inst, set, &trips)?;
                         better(best, "proof search", progress);
                         if best >= root_bound {
                             optimal = true;
@@ -252,7 +254,6 @@ pub fn solve_reporting(
             break;
         }
     }
-    let _ = best_set;
     let bound = if optimal { best } else { root_bound.max(best) };
     let plan = Plan {
         format: PLAN_FORMAT.to_string(),
@@ -276,23 +277,19 @@ pub fn solve_reporting(
     })
 }
 
-fn demands(inst: &Instance) -> Vec<u32> {
-    inst.tasks.iter().map(|t| t.demand).collect()
-}
-
 /// A found plan as routes, replayed: it must complete exactly `set`.
 fn accept(
     env: &Env,
     inst: &Instance,
     set: u64,
     trips: &[Vec<Trip>],
-) -> Result<(u64, Vec<Vec<Stop>>, usize), SolveError> {
+) -> Result<(Vec<Vec<Stop>>, usize), SolveError> {
     let routes = routes_of(env, inst, trips);
     let r = replay(env, &routes).map_err(SolveError::SearchReplay)?;
     if let Some(i) = Bits(set).find(|&i| !r.done[inst.tasks[i].id as usize - 1]) {
         return Err(SolveError::SearchClaim(inst.tasks[i].id));
     }
-    Ok((set, routes, r.tasks_done))
+    Ok((routes, r.tasks_done))
 }
 
 /// Each robot's trips as plan stops: the visits with their units, then the depot; arrivals

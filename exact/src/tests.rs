@@ -316,7 +316,6 @@ fn the_count_bound_is_the_most_tasks_the_energy_condition_lets_through() {
         by_deadline.sort_by(|&a, &b| inst.tasks[a].deadline.total_cmp(&inst.tasks[b].deadline));
         let mut best = 0;
         let mut best_search = 0;
-        let demands: Vec<u32> = inst.tasks.iter().map(|t| t.demand).collect();
         for set in 0u64..(1 << n) {
             let mut need = 0.0;
             let ok = by_deadline
@@ -330,7 +329,7 @@ fn the_count_bound_is_the_most_tasks_the_energy_condition_lets_through() {
             if ok {
                 best = best.max(set.count_ones() as usize);
             }
-            if inst.energy_ok(&demands, set, &vec![0.0; m as usize]) {
+            if inst.passes_at_start(set) {
                 best_search = best_search.max(set.count_ones() as usize);
             }
         }
