@@ -45,7 +45,7 @@ fn refusals_name_what_is_wrong_and_what_was_expected() {
     writer::set_meta(&mut m, "mrta.kind", "bidding");
     let msg = refusal(dir.path(), "kind.onnx", &m);
     assert!(
-        msg.contains("`mrta.kind` is \"bidding\"; expected `incentive` or `direct`"),
+        msg.contains("`mrta.kind` is \"bidding\"; expected `incentive`, `direct` or `residual`"),
         "{msg}"
     );
 

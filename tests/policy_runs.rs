@@ -228,7 +228,7 @@ fn nan_model(kind: mrta_policy::contract::Kind) -> pb::ModelProto {
     let am = b.input("action_mask", &[one.clone(), Dim::Sym("T+1".into())]);
     let tf = b.input("task_features", &[one.clone(), t.clone(), Dim::Fixed(4)]);
     let x = match kind {
-        mrta_policy::contract::Kind::Incentive => {
+        mrta_policy::contract::Kind::Incentive | mrta_policy::contract::Kind::Residual => {
             let a = b.slice(&rf, 2, 0, 1); // [1, R, 1]
             let c = b.slice(&tf, 2, 0, 1); // [1, T, 1]
             let c = b.transpose(&c, &[0, 2, 1]); // [1, 1, T]
@@ -240,6 +240,7 @@ fn nan_model(kind: mrta_policy::contract::Kind) -> pb::ModelProto {
     let y = b.mul(&x, &nan);
     match kind {
         mrta_policy::contract::Kind::Incentive => b.output(&y, "weight_mean", &[one, r, t]),
+        mrta_policy::contract::Kind::Residual => b.output(&y, "log_factor", &[one, r, t]),
         mrta_policy::contract::Kind::Direct => {
             b.output(&y, "scores", &[one, Dim::Sym("T+1".into())])
         }
@@ -257,6 +258,7 @@ fn nan_output_falls_back_to_expert_and_is_counted() {
     for kind in [
         mrta_policy::contract::Kind::Incentive,
         mrta_policy::contract::Kind::Direct,
+        mrta_policy::contract::Kind::Residual,
     ] {
         let path = write(
             dir.path(),
@@ -600,4 +602,97 @@ fn a_resized_file_is_the_same_network_at_other_sizes() {
     let err = mrta_policy::tools::resize(&expert, Size::Dynamic, Size::Dynamic, &same)
         .expect_err("no learned architecture");
     assert!(format!("{err:#}").contains("mrta.arch"), "{err:#}");
+}
+
+/// The residual kind (docs/policy-contract.md): an untrained `bigcam-residual` file outputs a
+/// log factor of exactly 0, so with a crop far smaller than the world (8 tasks x 3 robots in
+/// worlds of up to 60 x 9, the rest of the bigraph on the expert's weights) it decides as the
+/// expert, decision for decision, with unlimited and with limited communication; a file whose
+/// factor is not 0 on the crop decides otherwise in some episode.
+#[test]
+fn an_untrained_residual_file_decides_as_the_expert() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let spec = ArchSpec {
+        arch: Arch::BigCamResidual,
+        hyper: tiny(),
+        tasks: Size::Fixed(8),
+        robots: Size::Fixed(3),
+        task_graph: mrta_policy::contract::TaskGraph::Feature,
+        seed: 4,
+    };
+    let path = write(
+        dir.path(),
+        "residual.onnx",
+        &arch::build(&spec).expect("build"),
+    );
+    let model = LoadedModel::load(&path).expect("a residual file loads");
+    assert_eq!(model.contract.kind, mrta_policy::contract::Kind::Residual);
+    let mut envs = vec![];
+    for (preset, tasks, robots, seed) in [
+        (Preset::Bigcam, 60, 9, 1),
+        (Preset::Bigcam, 30, 4, 2),
+        (Preset::Capamtd, 50, 7, 3),
+        (Preset::Bigcam, 6, 2, 4),
+    ] {
+        let env = small_env(preset, tasks, robots, seed);
+        let path_spec =
+            PolicySpec::parse(path.to_str().expect("utf-8"), Sampling::default()).expect("spec");
+        let (log, fallbacks) = run(&env, &path_spec, 0);
+        assert_eq!(fallbacks, 0);
+        assert_eq!(
+            log,
+            run_builtin(&env, BuiltinPolicy::Expert, 0),
+            "{preset:?} {tasks}x{robots}"
+        );
+        envs.push(env);
+    }
+    // A constant log factor of -1 on every fed edge: the crop's edges weigh less than the
+    // rest of the bigraph's, and some decision changes.
+    let mut b = GraphBuilder::new(0);
+    let one = Dim::Fixed(1);
+    let (t, r) = (Dim::Fixed(8), Dim::Fixed(3));
+    let rf = b.input("robot_features", &[one.clone(), r.clone(), Dim::Fixed(5)]);
+    let tf = b.input("task_features", &[one.clone(), t.clone(), Dim::Fixed(4)]);
+    let a = b.slice(&rf, 2, 0, 1); // [1, R, 1]
+    let c = b.slice(&tf, 2, 0, 1); // [1, T, 1]
+    let c = b.transpose(&c, &[0, 2, 1]); // [1, 1, T]
+    let zero_a = b.mul_scalar(&a, 0.0);
+    let zero_c = b.mul_scalar(&c, 0.0);
+    let grid = b.add(&zero_a, &zero_c); // [1, R, T] of 0
+    let lf = b.add_scalar(&grid, -1.0);
+    b.output(&lf, "log_factor", &[one, r, t]);
+    let meta = writer::Meta {
+        tasks: Size::Fixed(8),
+        robots: Size::Fixed(3),
+        ..meta(mrta_policy::contract::Kind::Residual)
+    };
+    let shrink = write(dir.path(), "shrink.onnx", &b.finish("shrink", &meta));
+    let shrink_spec =
+        PolicySpec::parse(shrink.to_str().expect("utf-8"), Sampling::default()).expect("spec");
+    assert!(
+        envs.iter().any(|env| {
+            run(env, &shrink_spec, 0).0 != run_builtin(env, BuiltinPolicy::Expert, 0)
+        }),
+        "a factor of 1/e on the crop changes some decision"
+    );
+    // --sample needs log_factor_std: the untrained file has it and draws, seeded.
+    let sampled = PolicySpec::parse(
+        path.to_str().expect("utf-8"),
+        Sampling {
+            sample: true,
+            epsilon: 1.0,
+        },
+    )
+    .expect("spec");
+    let env = &envs[0];
+    assert_eq!(run(env, &sampled, 3), run(env, &sampled, 3));
+    let err = PolicySpec::parse(
+        shrink.to_str().expect("utf-8"),
+        Sampling {
+            sample: true,
+            epsilon: 1.0,
+        },
+    )
+    .expect_err("no log_factor_std");
+    assert!(format!("{err}").contains("log_factor_std"), "{err}");
 }

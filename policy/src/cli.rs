@@ -134,8 +134,8 @@ impl TaskGraphArgs {
 
 #[derive(Debug, Args)]
 pub struct WriteArgs {
-    /// `bigcam` (incentive), `capam` or `mlp` (direct): random weights from --seed, to be
-    /// trained; `expert-incentive`: the SPEC 4.1 rule as a graph (needs --scenario or
+    /// `bigcam` (incentive), `bigcam-residual` (residual: untrained, the expert), `capam` or
+    /// `mlp` (direct): random weights from --seed, to be trained; `expert-incentive`: the SPEC 4.1 rule as a graph (needs --scenario or
     /// --max-range, --speed and --alpha).
     #[arg(long)]
     pub arch: String,
@@ -227,8 +227,8 @@ impl WriteArgs {
         }
         let Some(arch) = Arch::parse(&self.arch) else {
             anyhow::bail!(
-                "--arch: unknown architecture {:?}; expected bigcam, capam, mlp or \
-                 expert-incentive",
+                "--arch: unknown architecture {:?}; expected bigcam, bigcam-residual, capam, mlp \
+                 or expert-incentive",
                 self.arch
             );
         };

@@ -26,6 +26,10 @@ pub enum Kind {
     Incentive,
     /// Scores the depot and each task for the deciding robot (CapAM, CAPAM-TD, MLP).
     Direct,
+    /// A bounded log-correction of the expert incentive on every fed (robot, task) edge: the
+    /// weight is the expert's times `exp(log_factor)`; edges the crop drops keep the expert's
+    /// weight, and one matching runs over the whole bigraph (ours, not the papers').
+    Residual,
 }
 
 impl Kind {
@@ -33,6 +37,7 @@ impl Kind {
         match self {
             Kind::Incentive => "incentive",
             Kind::Direct => "direct",
+            Kind::Residual => "residual",
         }
     }
 }
@@ -188,6 +193,8 @@ pub enum Output {
     WeightMean,
     WeightStd,
     Scores,
+    LogFactor,
+    LogFactorStd,
 }
 
 impl Output {
@@ -196,13 +203,17 @@ impl Output {
             Output::WeightMean => "weight_mean",
             Output::WeightStd => "weight_std",
             Output::Scores => "scores",
+            Output::LogFactor => "log_factor",
+            Output::LogFactorStd => "log_factor_std",
         }
     }
 
     pub fn shape(self) -> &'static [Axis] {
         use Axis::*;
         match self {
-            Output::WeightMean | Output::WeightStd => &[N(1), R, T],
+            Output::WeightMean | Output::WeightStd | Output::LogFactor | Output::LogFactorStd => {
+                &[N(1), R, T]
+            }
             Output::Scores => &[N(1), T1],
         }
     }
@@ -212,6 +223,7 @@ impl Output {
         match kind {
             Kind::Incentive => &[(Output::WeightMean, true), (Output::WeightStd, false)],
             Kind::Direct => &[(Output::Scores, true)],
+            Kind::Residual => &[(Output::LogFactor, true), (Output::LogFactorStd, false)],
         }
     }
 }
@@ -413,16 +425,17 @@ pub fn read_contract(model: &pb::ModelProto) -> Result<Contract, ContractError> 
         None => {
             return Err(ContractError::MissingMeta {
                 key: "mrta.kind",
-                expected: "`incentive` or `direct`".into(),
+                expected: "`incentive`, `direct` or `residual`".into(),
             })
         }
         Some("incentive") => Kind::Incentive,
         Some("direct") => Kind::Direct,
+        Some("residual") => Kind::Residual,
         Some(v) => {
             return Err(ContractError::BadMeta {
                 key: "mrta.kind",
                 found: v.to_string(),
-                expected: "`incentive` or `direct`".into(),
+                expected: "`incentive`, `direct` or `residual`".into(),
             })
         }
     };

@@ -195,6 +195,35 @@ impl Features {
         ws.own_match()
     }
 
+    /// The SPEC 4 decision of a residual policy: every edge of the whole bigraph (no row or
+    /// column dropped) weighs the expert incentive times `exp(log_factor[a * t + b])` when its
+    /// robot row a and task row b were fed, and the expert incentive alone otherwise; then the
+    /// core's tie-break and one matching over the whole decide. A factor of exactly 0 leaves
+    /// the expert's weight bit for bit, so a policy that outputs 0 everywhere decides as the
+    /// expert does.
+    pub fn match_residual(
+        &self,
+        view: &View<'_>,
+        ws: &mut Workspace,
+        log_factor: &[f64],
+    ) -> Option<u32> {
+        let t = self.t;
+        let (rows, cols) = (&self.row_slot, &self.col_slot);
+        ws.build_graph(view.env, |om, r, c| {
+            let (a, b) = (rows[r], cols[c]);
+            if a == DROPPED || b == DROPPED {
+                return om;
+            }
+            let lf = log_factor[a * t + b];
+            if lf == 0.0 {
+                om
+            } else {
+                om * lf.exp()
+            }
+        });
+        ws.own_match()
+    }
+
     /// The shape of one input of the vocabulary (batch 1) for this decision.
     pub fn dims(&self, input: Input) -> [usize; 3] {
         let (t, r) = (self.t, self.r);

@@ -255,4 +255,8 @@ impl LoadedModel {
     pub fn scores(&self) -> Option<usize> {
         self.scores
     }
+    /// Position of a contract output among the plan's outputs, if the file declares it.
+    pub fn output(&self, o: Output) -> Option<usize> {
+        self.interface.outputs.iter().position(|&x| x == o)
+    }
 }

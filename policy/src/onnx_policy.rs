@@ -13,7 +13,7 @@ use mrta_common::knowledge::Knowledge;
 use mrta_common::rng::{StableRng, Stream};
 use tract_onnx::prelude::*;
 
-use crate::contract::Kind;
+use crate::contract::{Kind, Output};
 use crate::features::Features;
 use crate::model::LoadedModel;
 
@@ -97,7 +97,7 @@ impl std::fmt::Debug for OnnxPolicy {
 }
 
 /// A standard normal draw (Box-Muller, one of the pair), from the stable stream.
-fn normal(rng: &mut StableRng) -> f64 {
+pub fn normal(rng: &mut StableRng) -> f64 {
     let u1 = 1.0 - rng.unit(); // (0, 1]
     let u2 = rng.unit();
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
@@ -365,6 +365,77 @@ impl OnnxPolicy {
         )
     }
 
+    /// A residual policy (docs/policy-contract.md): `log_factor` corrects the expert incentive
+    /// on the fed edges, the rest of the bigraph keeps the expert's weights, one matching over
+    /// the whole. Exploring draws each fed feasible edge's log factor from the normal of mean
+    /// `log_factor` and standard deviation `log_factor_std`.
+    fn residual(&mut self, view: &View<'_>, ws: &mut Workspace) -> Option<u32> {
+        let outputs = match self.infer(view, ws) {
+            Ok(o) => o,
+            Err(e) => return self.fallback(view, ws, &format!("inference failed: {e:#}")),
+        };
+        let explore = self.explore();
+        let (t, r) = (self.features.t, self.features.r);
+        let Some(ix) = self.model.output(Output::LogFactor) else {
+            return self.fallback(view, ws, "the model has no log_factor");
+        };
+        let mean = match outputs[ix]
+            .try_as_plain_ram()
+            .and_then(|v| v.as_slice::<f32>())
+        {
+            Ok(s) if s.len() == r * t => s,
+            _ => return self.fallback(view, ws, "log_factor is not [1, R, T] f32"),
+        };
+        let std = match (explore, self.model.output(Output::LogFactorStd)) {
+            (true, Some(ix)) => match outputs[ix]
+                .try_as_plain_ram()
+                .and_then(|v| v.as_slice::<f32>())
+            {
+                Ok(s) if s.len() == r * t => Some(s),
+                _ => return self.fallback(view, ws, "log_factor_std is not [1, R, T] f32"),
+            },
+            _ => None,
+        };
+        self.weights.clear();
+        self.weights.resize(r * t, 0.0);
+        let mut bad: Option<(f64, u32, u32)> = None;
+        'rows: for (a, &ri) in self.features.robot_rows.iter().enumerate() {
+            let row = &ws.rows[ri];
+            for (b, &c) in self.features.task_cols.iter().enumerate() {
+                let task = ws.open[c];
+                if expert_edge(view.env, row, task).is_none() {
+                    continue;
+                }
+                let k = a * t + b;
+                let m = f64::from(mean[k]);
+                let z = match std {
+                    Some(s) if m.is_finite() => {
+                        let s = f64::from(s[k]);
+                        if s.is_finite() && s >= 0.0 {
+                            m + s * normal(&mut self.rng)
+                        } else {
+                            s
+                        }
+                    }
+                    _ => m,
+                };
+                if !z.is_finite() {
+                    bad = Some((z, row.robot, task));
+                    break 'rows;
+                }
+                self.weights[k] = z;
+            }
+        }
+        if let Some((z, k, i)) = bad {
+            return self.fallback(
+                view,
+                ws,
+                &format!("the policy gave edge (robot {k}, task {i}) the log factor {z}"),
+            );
+        }
+        self.features.match_residual(view, ws, &self.weights)
+    }
+
     fn direct(&mut self, view: &View<'_>, ws: &mut Workspace) -> Option<u32> {
         let outputs = match self.infer(view, ws) {
             Ok(o) => o,
@@ -439,6 +510,7 @@ impl Policy for OnnxPolicy {
         let choice = match self.model.contract.kind {
             Kind::Incentive => self.incentive(view, ws),
             Kind::Direct => self.direct(view, ws),
+            Kind::Residual => self.residual(view, ws),
         };
         if let (Some(start), Some(selected), Some((built, ran)), Some(stages)) =
             (start, selected, self.last_infer, &self.stages)

@@ -26,7 +26,7 @@ use mrta_common::decision::{BuiltinPolicy, Policy};
 use mrta_common::files::{read_bounded_string, FileError, CONFIG_FILE_MAX};
 use serde::Deserialize;
 
-use crate::contract::Kind;
+use crate::contract::{Kind, Output};
 use crate::model::{LoadError, LoadedModel};
 use crate::onnx_policy::{OnnxPolicy, Sampling};
 
@@ -49,8 +49,8 @@ pub enum SpecError {
     #[error(transparent)]
     File(mrta_common::files::FileError),
     #[error(
-        "--sample: the incentive policy {path} declares no `weight_std` output, so its weights \
-         cannot be drawn; use it greedily (without --sample)"
+        "--sample: the policy {path} declares no `weight_std` (incentive) or `log_factor_std` \
+         (residual) output, so its weights cannot be drawn; use it greedily (without --sample)"
     )]
     NoStd { path: String },
     #[error("--epsilon must be a number in [0, 1], got {0}")]
@@ -130,8 +130,12 @@ impl Loader {
                 m
             }
         };
-        if sampling.sample && model.contract.kind == Kind::Incentive && model.weight_std().is_none()
-        {
+        let no_std = match model.contract.kind {
+            Kind::Incentive => model.weight_std().is_none(),
+            Kind::Residual => model.output(Output::LogFactorStd).is_none(),
+            Kind::Direct => false,
+        };
+        if sampling.sample && no_std {
             return Err(SpecError::NoStd {
                 path: model.source.clone(),
             });

@@ -26,6 +26,9 @@ pub enum PolicyKind {
     Incentive,
     /// The next task directly (CapAM; or MLP with --arch mlp).
     Direct,
+    /// A bounded correction of the expert incentive (ours; --arch bigcam-residual): the
+    /// untrained policy is the expert, PPO (--method ppo) learns the corrections.
+    Residual,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -45,7 +48,8 @@ pub struct TrainArgs {
     /// What the policy outputs (a new imitation run; --init and --resume keep theirs).
     #[arg(long, value_enum, required_unless_present_any = ["init", "resume"])]
     pub kind: Option<PolicyKind>,
-    /// Architecture: bigcam (incentive); capam or mlp (direct). Default: by --kind.
+    /// Architecture: bigcam (incentive); bigcam-residual (residual); capam or mlp (direct).
+    /// Default: by --kind.
     #[arg(long)]
     pub arch: Option<String>,
     /// Scenario preset of the training, validation and held-out scenarios.
@@ -133,6 +137,11 @@ pub struct TrainArgs {
     /// PPO: weight of the entropy bonus.
     #[arg(long, default_value_t = 0.01)]
     pub entropy: f64,
+    /// PPO: the worlds of the rollouts, taken in turn ([PRESET:]TASKSxROBOTS, comma-separated,
+    /// e.g. 50x6,100x24,capamtd:100x13; without a preset, --init's); the policy's crop stays
+    /// --init's size. Default: --init's preset and size.
+    #[arg(long, value_delimiter = ',')]
+    pub cells: Vec<crate::ppo::RolloutCell>,
 }
 
 /// `mrta train`.

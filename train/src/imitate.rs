@@ -63,7 +63,7 @@ impl TrainConfig {
     pub fn arch(&self) -> anyhow::Result<Arch> {
         Arch::parse(&self.arch).ok_or_else(|| {
             anyhow::anyhow!(
-                "unknown architecture {:?}; known: bigcam, capam, mlp",
+                "unknown architecture {:?}; known: bigcam, bigcam-residual, capam, mlp",
                 self.arch
             )
         })
@@ -236,6 +236,25 @@ fn loss(net: &mut Net, b: &data::Batch) -> anyhow::Result<(Tensor, f64)> {
                 .broadcast_div(&n)?
                 .to_scalar::<f32>()?;
             Ok(((em + (es * 0.1)?)?, f64::from(close)))
+        }
+        Kind::Residual => {
+            // The expert is a log factor of 0 on every edge: the untrained residual network
+            // already is the expert, so this loss starts (and stays) at 0; PPO trains it.
+            let mask = &b.edge_mask;
+            let n = mask.sum_all()?.maximum(1.0)?;
+            let lf = out
+                .get("log_factor")
+                .ok_or_else(|| anyhow::anyhow!("no log_factor"))?;
+            let el = (lf.sqr()? * mask)?.sum_all()?.broadcast_div(&n)?;
+            let close = (lf
+                .abs()?
+                .lt(1.1f64.ln())?
+                .to_dtype(candle_core::DType::F32)?
+                * mask)?
+                .sum_all()?
+                .broadcast_div(&n)?
+                .to_scalar::<f32>()?;
+            Ok((el, f64::from(close)))
         }
         Kind::Direct => {
             let scores = out
@@ -480,6 +499,7 @@ fn config_of(args: &TrainArgs) -> TrainConfig {
     let arch = args.arch.clone().unwrap_or_else(|| {
         match args.kind {
             Some(PolicyKind::Incentive) => "bigcam",
+            Some(PolicyKind::Residual) => "bigcam-residual",
             Some(PolicyKind::Direct) | None => "capam",
         }
         .to_string()
@@ -533,11 +553,14 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 .ok_or_else(|| anyhow::anyhow!("a new imitation run needs --kind"))?;
             let kind_ok = matches!(
                 (kind, config.arch.as_str()),
-                (PolicyKind::Incentive, "bigcam") | (PolicyKind::Direct, "capam" | "mlp")
+                (PolicyKind::Incentive, "bigcam")
+                    | (PolicyKind::Residual, "bigcam-residual")
+                    | (PolicyKind::Direct, "capam" | "mlp")
             );
             anyhow::ensure!(
                 kind_ok,
-                "--arch {} does not give a {:?} policy (incentive: bigcam; direct: capam, mlp)",
+                "--arch {} does not give a {:?} policy (incentive: bigcam; residual: \
+                 bigcam-residual; direct: capam, mlp)",
                 config.arch,
                 kind
             );
@@ -608,6 +631,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             trainer.net.kind.name(),
             match trainer.net.kind {
                 Kind::Incentive => "incentive weights",
+                Kind::Residual => "incentive weights (a log factor of 0)",
                 Kind::Direct => "choices",
             },
             trainer.step,

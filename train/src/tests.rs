@@ -79,6 +79,13 @@ fn parity(arch: Arch, hyper: Hyper, t: usize, r: usize, seed: u64) -> f32 {
         seed,
     };
     let mut net = Net::new(spec).expect("net");
+    if arch == Arch::BigCamResidual {
+        // The untrained gain is 0 (every log factor 0): compare at a trained-looking one.
+        let mut w = net.weights().expect("w");
+        let gain = w.iter_mut().find(|p| p.len() == 1).expect("the gain");
+        *gain = vec![0.3];
+        net = Net::with_weights(spec, &w).expect("net");
+    }
     let bytes = encode(&net.export().expect("export"));
     let model = LoadedModel::from_bytes(&bytes, "parity").expect("the export meets the contract");
     let inputs = random_inputs(t, r, seed + 1);
@@ -141,7 +148,7 @@ fn trainer_forward_equals_tract_on_the_exported_file() {
         heads: 4,
         ..Hyper::PAPER
     };
-    for arch in [Arch::BigCam, Arch::CapAm, Arch::Mlp] {
+    for arch in [Arch::BigCam, Arch::BigCamResidual, Arch::CapAm, Arch::Mlp] {
         for seed in [1, 2] {
             let d = parity(arch, small, 12, 4, seed);
             assert!(d < 1e-4, "{arch:?} seed {seed}: max |diff| {d}");

@@ -33,6 +33,9 @@ fn family(policy: &str) -> Option<&'static str> {
     let p = policy.to_ascii_lowercase();
     if p == "expert" {
         Some("BiG-MRTA")
+    } else if p.contains("residual") {
+        // Ours (the residual incentive), no paper's method.
+        None
     } else if p.contains("bigcam") && !p.contains("expert-incentive") {
         Some("BiG-CAM")
     } else if p.contains("capam") {

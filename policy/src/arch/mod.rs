@@ -85,6 +85,9 @@ impl Default for Hyper {
 pub enum Arch {
     /// Incentive: GCAPS task and robot encoders, two MHA decoders (weight_mean, weight_std).
     BigCam,
+    /// Residual: BiG-CAM's encoders and decoders, whose outputs are a bounded log-correction
+    /// of the expert incentive (log_factor, log_factor_std); untrained, it is the expert.
+    BigCamResidual,
     /// Direct: GCAPS task encoder, robot context, single-glimpse MHA decoder (scores).
     CapAm,
     /// Direct: the CapAM decoder on an MLP task encoder (the CAPAM-TD paper's MLP-RL).
@@ -95,13 +98,14 @@ impl Arch {
     pub fn name(self) -> &'static str {
         match self {
             Arch::BigCam => "bigcam",
+            Arch::BigCamResidual => "bigcam-residual",
             Arch::CapAm => "capam",
             Arch::Mlp => "mlp",
         }
     }
 
     pub fn parse(s: &str) -> Option<Arch> {
-        [Arch::BigCam, Arch::CapAm, Arch::Mlp]
+        [Arch::BigCam, Arch::BigCamResidual, Arch::CapAm, Arch::Mlp]
             .into_iter()
             .find(|a| a.name() == s)
     }

@@ -7,6 +7,13 @@ use crate::contract::{Kind, ROBOT_FEATURES, TASK_FEATURES};
 use crate::writer::{size_dim, Dim, GraphBuilder, Meta};
 use tract_onnx::pb;
 
+/// The residual BiG-CAM's bound on the log factor: the expert's weight is scaled by at most
+/// e (and at least 1 / e).
+pub const RESIDUAL_BOUND: f32 = 1.0;
+
+/// The residual BiG-CAM's `log_factor_std` range, (lowest, highest).
+pub const RESIDUAL_STD: (f32, f32) = (0.02, 0.3);
+
 /// The architecture of `spec` over the contract's inputs, written once for every backend:
 /// declares the inputs, computes, declares the outputs; returns the policy kind.
 pub fn forward<O: Ops>(b: &mut O, spec: &ArchSpec) -> Result<Kind, O::Error> {
@@ -27,7 +34,7 @@ pub fn forward<O: Ops>(b: &mut O, spec: &ArchSpec) -> Result<Kind, O::Error> {
     )?;
     let rm = b.input("robot_mask", &[one.clone(), r.clone()])?;
     let kind = match spec.arch {
-        Arch::BigCam => {
+        Arch::BigCam | Arch::BigCamResidual => {
             let tg = b.input("task_graph", &[one.clone(), t.clone(), t.clone()])?;
             let rg = b.input("robot_graph", &[one.clone(), r.clone(), r.clone()])?;
             let et = gcaps(b, &tf, TASK_FEATURES, &tg, &tm, hp)?;
@@ -38,14 +45,36 @@ pub fn forward<O: Ops>(b: &mut O, spec: &ArchSpec) -> Result<Kind, O::Error> {
             let q = b.add(&er, &gt)?;
             let bias = mask_bias4(b, &tm)?;
             let dims = [one.clone(), r.clone(), t.clone()];
-            for name in ["weight_mean", "weight_std"] {
+            if spec.arch == Arch::BigCam {
+                for name in ["weight_mean", "weight_std"] {
+                    let g = mha(b, &q, &et, Some(&bias), hp)?;
+                    let l = compat(b, &g, &et, hp)?;
+                    let sp = b.softplus(&l)?;
+                    let w = b.add_scalar(&sp, 1e-6)?;
+                    b.output(&w, name, &dims)?;
+                }
+                Kind::Incentive
+            } else {
+                // log_factor = B tanh(g l), with the gain g a parameter that starts at 0: the
+                // untrained file outputs exactly 0 on every edge, so it decides as the expert.
                 let g = mha(b, &q, &et, Some(&bias), hp)?;
                 let l = compat(b, &g, &et, hp)?;
-                let sp = b.softplus(&l)?;
-                let w = b.add_scalar(&sp, 1e-6)?;
-                b.output(&w, name, &dims)?;
+                let gain = b.param(&[1], 0.0)?;
+                let gl = b.mul(&l, &gain)?;
+                let th = b.tanh(&gl)?;
+                let lf = b.mul_scalar(&th, RESIDUAL_BOUND)?;
+                b.output(&lf, "log_factor", &dims)?;
+                // log_factor_std in (S_MIN, S_MAX): mid + half tanh(l / C).
+                let g = mha(b, &q, &et, Some(&bias), hp)?;
+                let l = compat(b, &g, &et, hp)?;
+                let l = b.mul_scalar(&l, 1.0 / hp.clip)?;
+                let th = b.tanh(&l)?;
+                let half = (RESIDUAL_STD.1 - RESIDUAL_STD.0) / 2.0;
+                let s = b.mul_scalar(&th, half)?;
+                let s = b.add_scalar(&s, RESIDUAL_STD.0 + half)?;
+                b.output(&s, "log_factor_std", &dims)?;
+                Kind::Residual
             }
-            Kind::Incentive
         }
         Arch::CapAm | Arch::Mlp => {
             let et = if spec.arch == Arch::CapAm {

@@ -45,7 +45,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 path.display()
             );
             let c = Checkpoint::load(path)?;
-            let incentive = matches!(c.config.arch()?, Arch::BigCam);
+            let incentive = matches!(c.config.arch()?, Arch::BigCam | Arch::BigCamResidual);
             let ppo = PpoConfig {
                 episodes: args.episodes,
                 epsilon: args.epsilon,
@@ -55,6 +55,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 minibatch: args.batch,
                 lr: args.lr.unwrap_or(if incentive { 1e-5 } else { 3e-5 }),
                 seed: args.seed,
+                cells: args.cells.clone(),
                 ..PpoConfig::default()
             };
             eprintln!(
@@ -90,10 +91,22 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
     let card = Card {
         name: format!("{}-ppo-{}-{}x{}", c.arch, c.preset, c.tasks, c.robots),
         description: format!(
-            "{} {kind} policy: imitation of the expert ({}), then PPO on the local engine \
+            "{} {kind} policy: {} ({}), then PPO on the local engine \
              (mrta train --method ppo, {} iterations of {} episodes, reward the completion \
              rate less the expert's on the same scenario, clip {}, GAE gamma {} lambda {}, entropy {}, lr {}{})",
             c.arch,
+            if kind == "residual" {
+                format!(
+                    "a bounded log-correction (at most {} in absolute value) of the expert \
+                     incentive on the {}x{} crop, the expert's weights on the rest of the \
+                     bigraph, one matching over the whole; it starts as the expert",
+                    mrta_policy::arch::nets::RESIDUAL_BOUND,
+                    c.tasks,
+                    c.robots
+                )
+            } else {
+                "imitation of the expert".to_string()
+            },
             run.init,
             run.iteration,
             p.episodes,
@@ -102,7 +115,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             p.lambda,
             p.entropy,
             p.lr,
-            if kind == "incentive" {
+            if kind != "direct" {
                 format!(
                     ", epsilon {}{}",
                     p.epsilon,
@@ -113,13 +126,19 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             }
         ),
         trained_on: format!(
-            "preset {} {}x{}: imitation seeds 0..{}, PPO rollouts seeds {}..{}",
+            "preset {} {}x{}: imitation seeds 0..{}, PPO rollouts seeds {}..{}{}",
             c.preset,
             c.tasks,
             c.robots,
             c.scenarios,
             ROLLOUT_SEED,
-            ROLLOUT_SEED + run.iteration * p.episodes as u64
+            ROLLOUT_SEED + run.iteration * p.episodes as u64,
+            if p.cells.is_empty() {
+                String::new()
+            } else {
+                let cells: Vec<String> = p.cells.iter().map(|c| c.to_string()).collect();
+                format!(" on worlds of {} in turn", cells.join(", "))
+            }
         ),
         command,
         method: "ppo",
@@ -151,12 +170,21 @@ fn write_curve(run: &Ppo, out: &Path) -> anyhow::Result<()> {
         ),
         "iteration",
         "rollout completion (%)",
-        &[Series {
-            name: "rollout completion".into(),
-            points: curve
-                .iter()
-                .map(|p| (p.iteration as f64, p.completion))
-                .collect(),
-        }],
+        &[
+            Series {
+                name: "rollout completion".into(),
+                points: curve
+                    .iter()
+                    .map(|p| (p.iteration as f64, p.completion))
+                    .collect(),
+            },
+            Series {
+                name: "expert, same scenarios".into(),
+                points: curve
+                    .iter()
+                    .map(|p| (p.iteration as f64, p.expert_completion))
+                    .collect(),
+            },
+        ],
     )
 }

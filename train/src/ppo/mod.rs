@@ -4,7 +4,8 @@
 //! an entropy bonus.
 //!
 //! - Rollouts: episode `e` of iteration `i` is the scenario of seed
-//!   [`ROLLOUT_SEED`]` + i * E + e` (the run's preset and size); robot `k` draws from
+//!   [`ROLLOUT_SEED`]` + i * E + e`, in the run's preset and size, or with `cells`, in
+//!   `cells[(i * E + e) % len]` (training across sizes and presets); robot `k` draws from
 //!   `StableRng(mix(ppo seed, scenario seed), Robot(k))`, so the same state gives the same
 //!   rollouts.
 //! - Direct policies draw the entry from the masked softmax of `scores` and record its
@@ -15,6 +16,12 @@
 //!   core's matching decides (with `own_row`, only the deciding robot's row is drawn, the
 //!   others take the mean). Only explored decisions enter the policy loss; their log-prob is
 //!   the sum of the LogNormal log-densities over the drawn edges.
+//! - Residual policies (ours, not the papers') explore the same way, with a normal draw per fed
+//!   feasible edge of the log-factor (mean `log_factor`, std `log_factor_std`) instead of the
+//!   LogNormal weight; the drawn factors scale the expert's incentive on the fed edges, the
+//!   expert's own incentive stands on the rest of the bigraph, and one matching over the whole
+//!   decides (`Features::match_residual`, the deployed policy's). Log-prob: the sum of the
+//!   normal log-densities; entropy: the mean normal entropy.
 //! - Critic: an MLP (19 -> 64 -> 64 -> 1, tanh) over a fixed-size summary of the decision's
 //!   inputs (see [`summary`]); its own parameters and Adam. Its values are computed after the
 //!   rollouts (it does not change during them), in batches.
@@ -31,6 +38,8 @@ use std::time::Instant;
 
 use candle_core::{Device, Tensor};
 use mrta_common::files::write_atomic;
+use mrta_common::preset::Preset;
+use mrta_common::scenario::{MAX_ROBOTS, MAX_TASKS};
 use mrta_policy::contract::Kind;
 use serde::{Deserialize, Serialize};
 
@@ -65,6 +74,83 @@ pub struct PpoConfig {
     pub critic_lr: f64,
     /// Seed of the rollout draws and the minibatch order.
     pub seed: u64,
+    /// The worlds of the rollouts, in turn: rollout n (counted over the run) is of
+    /// `cells[n % len]`; empty: the run's preset and size. The policy's crop stays the run's
+    /// size.
+    pub cells: Vec<RolloutCell>,
+}
+
+/// A world of the rollouts (`--cells`): a preset (the run's when `None`) and a size.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RolloutCell {
+    pub preset: Option<String>,
+    pub tasks: usize,
+    pub robots: u32,
+}
+
+impl std::fmt::Display for RolloutCell {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if let Some(p) = &self.preset {
+            write!(f, "{p}:")?;
+        }
+        write!(f, "{}x{}", self.tasks, self.robots)
+    }
+}
+
+impl std::str::FromStr for RolloutCell {
+    type Err = String;
+
+    /// `[PRESET:]TASKSxROBOTS`, e.g. `100x24` or `capamtd:100x13`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (preset, size) = match s.split_once(':') {
+            Some((p, rest)) => {
+                if !Preset::ALL.iter().any(|k| k.name() == p) {
+                    return Err(format!(
+                        "{s:?}: unknown preset {p:?}; known: bigcam, capamtd"
+                    ));
+                }
+                (Some(p.to_string()), rest)
+            }
+            None => (None, s),
+        };
+        let (t, r) = size
+            .split_once('x')
+            .ok_or_else(|| format!("{s:?}: expected [PRESET:]TASKSxROBOTS, e.g. 100x24"))?;
+        let tasks: usize = t
+            .parse()
+            .map_err(|_| format!("{s:?}: {t:?} is not a number of tasks"))?;
+        let robots: u32 = r
+            .parse()
+            .map_err(|_| format!("{s:?}: {r:?} is not a number of robots"))?;
+        if !(1..=MAX_TASKS).contains(&tasks) || !(1..=MAX_ROBOTS).contains(&robots) {
+            return Err(format!(
+                "{s:?}: tasks must be 1 to {MAX_TASKS} and robots 1 to {MAX_ROBOTS}"
+            ));
+        }
+        Ok(RolloutCell {
+            preset,
+            tasks,
+            robots,
+        })
+    }
+}
+
+impl PpoConfig {
+    /// The world of rollout `n` of the run: preset, tasks, robots.
+    pub fn cell(&self, config: &TrainConfig, n: u64) -> anyhow::Result<(Preset, usize, u32)> {
+        if self.cells.is_empty() {
+            return Ok((config.preset()?, config.tasks, config.robots));
+        }
+        let c = &self.cells[(n % self.cells.len() as u64) as usize];
+        let preset = match &c.preset {
+            None => config.preset()?,
+            Some(name) => Preset::ALL
+                .into_iter()
+                .find(|p| p.name() == name)
+                .ok_or_else(|| anyhow::anyhow!("unknown preset {name:?} in the cells"))?,
+        };
+        Ok((preset, c.tasks, c.robots))
+    }
 }
 
 impl Default for PpoConfig {
@@ -82,6 +168,7 @@ impl Default for PpoConfig {
             lr: 1e-4,
             critic_lr: 1e-3,
             seed: 0,
+            cells: Vec::new(),
         }
     }
 }
@@ -94,7 +181,7 @@ mod tests;
 
 pub use critic::{summary, Critic, SUMMARY};
 pub use drive::drive;
-pub use rollout::{gae, lognormal_terms, rollouts, Rollout, Step};
+pub use rollout::{gae, gaussian_terms, lognormal_terms, rollouts, Rollout, Step};
 use rollout::{mix, output};
 
 /// One point of the PPO curve (one iteration).
@@ -103,6 +190,9 @@ pub struct PpoPoint {
     pub iteration: u64,
     /// Mean completion rate (percent) of the iteration's rollouts (before its update).
     pub completion: f64,
+    /// The expert's mean completion rate (percent) on the same scenarios: the reward is the
+    /// difference.
+    pub expert_completion: f64,
     pub policy_loss: f64,
     pub value_loss: f64,
     pub entropy: f64,
@@ -119,9 +209,10 @@ impl std::fmt::Display for PpoPoint {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "rollout completion {:.2} % policy loss {:.4} value loss {:.4} entropy {:.4} \
-             clipped {:.2} ({} decisions, {} in the policy loss)",
+            "rollout completion {:.2} % (expert {:.2} %) policy loss {:.4} value loss {:.4} \
+             entropy {:.4} clipped {:.2} ({} decisions, {} in the policy loss)",
             self.completion,
+            self.expert_completion,
             self.policy_loss,
             self.value_loss,
             self.entropy,
@@ -148,8 +239,9 @@ pub struct PpoCheckpoint {
     pub curve: Vec<PpoPoint>,
 }
 
-/// Version 3: the hyperparameters have `mlp_width` (see `imitate::CHECKPOINT_FORMAT`).
-pub const PPO_CHECKPOINT_FORMAT: &str = "mrta-train-ppo-checkpoint-3";
+/// Version 5: the PPO configuration has `cells` (version 3: the hyperparameters have
+/// `mlp_width`, see `imitate::CHECKPOINT_FORMAT`; 4 was a development build's).
+pub const PPO_CHECKPOINT_FORMAT: &str = "mrta-train-ppo-checkpoint-5";
 
 impl PpoCheckpoint {
     pub fn load(path: &Path) -> anyhow::Result<PpoCheckpoint> {
@@ -276,8 +368,11 @@ impl Ppo {
     /// One iteration: rollouts, GAE, the update; returns its curve point.
     pub fn iterate(&mut self) -> anyhow::Result<PpoPoint> {
         let rollouts = rollouts(&self.net, &self.config, &self.ppo, self.iteration)?;
-        let completion = 100.0 * rollouts.iter().map(|r| r.completion).sum::<f64>()
-            / rollouts.len().max(1) as f64;
+        let mean = |f: fn(&Rollout) -> f64| {
+            100.0 * rollouts.iter().map(f).sum::<f64>() / rollouts.len().max(1) as f64
+        };
+        let completion = mean(|r| r.completion);
+        let expert_completion = mean(|r| r.expert_completion);
         // Per-robot trajectories and their advantages.
         let mut items: Vec<Item<'_>> = Vec::new();
         for ro in &rollouts {
@@ -312,6 +407,7 @@ impl Ppo {
         let p = PpoPoint {
             iteration: self.iteration,
             completion,
+            expert_completion,
             policy_loss,
             value_loss,
             entropy,
@@ -375,6 +471,12 @@ impl Ppo {
                     Kind::Incentive => lognormal_terms(
                         &output(&out, "weight_mean")?,
                         &output(&out, "weight_std")?,
+                        &b.edges,
+                        &b.edge_mask,
+                    )?,
+                    Kind::Residual => gaussian_terms(
+                        &output(&out, "log_factor")?,
+                        &output(&out, "log_factor_std")?,
                         &b.edges,
                         &b.edge_mask,
                     )?,
@@ -458,14 +560,15 @@ fn summaries(steps: &[&Step], t: usize, r: usize) -> candle_core::Result<Tensor>
 /// The PPO curve as CSV.
 pub fn curve_csv(curve: &[PpoPoint]) -> String {
     let mut s = String::from(
-        "iteration,rollout_completion,policy_loss,value_loss,entropy,clip_fraction,decisions,\
-         policy_decisions,seconds\n",
+        "iteration,rollout_completion,expert_completion,policy_loss,value_loss,entropy,\
+         clip_fraction,decisions,policy_decisions,seconds\n",
     );
     for p in curve {
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{:.3}\n",
+            "{},{},{},{},{},{},{},{},{},{:.3}\n",
             p.iteration,
             p.completion,
+            p.expert_completion,
             p.policy_loss,
             p.value_loss,
             p.entropy,

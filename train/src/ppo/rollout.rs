@@ -12,7 +12,7 @@ use mrta_common::rng::{StableRng, Stream};
 use mrta_common::robot::RobotBrain;
 use mrta_policy::contract::{Contract, Input, Kind};
 use mrta_policy::features::Features;
-use mrta_policy::onnx_policy::{lognormal, MaskedSoftmax};
+use mrta_policy::onnx_policy::{lognormal, normal, MaskedSoftmax};
 use mrta_policy::td::TdShared;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -77,6 +77,28 @@ pub fn lognormal_terms(
     let lw = w.maximum(1e-12)?.log()?;
     let z = (&lw - &mu)?.sqr()?.broadcast_div(&(&s2 * 2.0)?)?;
     let logpdf = (((lw.neg()? - (s2.log()? * 0.5)?)? - half_ln_2pi)? - z)?;
+    let logp = (logpdf * mask)?.sum((1, 2))?;
+    let ent = ((s2.log()? * 0.5)? + (0.5 + half_ln_2pi))?;
+    let n = mask.sum((1, 2))?.maximum(1.0)?;
+    let ent = (ent * mask)?.sum((1, 2))?.broadcast_div(&n)?;
+    Ok((logp, ent))
+}
+
+/// The residual policy's terms: the sum over the masked edges of the normal log-density of
+/// the drawn log factors `z` (mean `mean`, standard deviation `std`; [B, R, T] each), and the
+/// mean entropy per masked edge, `ln(2 pi e s2) / 2`: [B] each. (In weight space the draw is a
+/// LogNormal around the expert's weight, and this entropy is the scale-free part of its own, as
+/// in [`lognormal_terms`].)
+pub fn gaussian_terms(
+    mean: &Tensor,
+    std: &Tensor,
+    z: &Tensor,
+    mask: &Tensor,
+) -> candle_core::Result<(Tensor, Tensor)> {
+    let half_ln_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+    let s2 = std.sqr()?.maximum(1e-12)?;
+    let d2 = (z - mean)?.sqr()?.broadcast_div(&(&s2 * 2.0)?)?;
+    let logpdf = ((s2.log()? * -0.5)? - half_ln_2pi)?.sub(&d2)?;
     let logp = (logpdf * mask)?.sum((1, 2))?;
     let ent = ((s2.log()? * 0.5)? + (0.5 + half_ln_2pi))?;
     let n = mask.sum((1, 2))?.maximum(1.0)?;
@@ -242,6 +264,72 @@ impl Actor {
     }
 }
 
+impl Actor {
+    /// A residual decision: explored with probability epsilon, when each drawn edge's log
+    /// factor is a normal draw (mean `log_factor`, std `log_factor_std`; with `own_row` only
+    /// the deciding robot's row is drawn), else the mean; then one matching over the whole
+    /// bigraph, the expert's weights outside the crop (`Features::match_residual`, as
+    /// `onnx_policy`). The log factors used are rounded to f32, as recorded.
+    fn residual(&mut self, view: &View<'_>, ws: &mut Workspace) -> anyhow::Result<Option<u32>> {
+        let inputs = inputs_of(&self.features, view, ws);
+        let out = self.forward(&inputs)?;
+        let mean_t = output(&out, "log_factor")?;
+        let std_t = output(&out, "log_factor_std")?;
+        let mean = mean_t.flatten_all()?.to_vec1::<f32>()?;
+        let std = std_t.flatten_all()?.to_vec1::<f32>()?;
+        let explore = self.rng.unit() < self.epsilon;
+        let (t, r) = (self.features.t, self.features.r);
+        self.weights.clear();
+        self.weights.resize(r * t, 0.0);
+        let mut edges = vec![0.0f32; r * t];
+        let mut mask = vec![0.0f32; r * t];
+        for (a, &ri) in self.features.robot_rows.iter().enumerate() {
+            let row = &ws.rows[ri];
+            let draw = explore && (!self.own_row || (ri == 0 && ws.own_row));
+            for (b, &c) in self.features.task_cols.iter().enumerate() {
+                if expert_edge(view.env, row, ws.open[c]).is_none() {
+                    continue;
+                }
+                let k = a * t + b;
+                let m = f64::from(mean[k]);
+                anyhow::ensure!(m.is_finite(), "log_factor {m}");
+                let z = if draw {
+                    let s = f64::from(std[k]);
+                    anyhow::ensure!(s.is_finite() && s >= 0.0, "log_factor_std {s}");
+                    (m + s * normal(&mut self.rng)) as f32
+                } else {
+                    mean[k]
+                };
+                anyhow::ensure!(z.is_finite(), "log factor {z}");
+                self.weights[k] = f64::from(z);
+                edges[k] = z;
+                mask[k] = if draw || !explore { 1.0 } else { 0.0 };
+            }
+        }
+        let old_logp = if explore {
+            let dev = &Device::Cpu;
+            let z = Tensor::from_slice(&edges, (1, r, t), dev)?;
+            let m = Tensor::from_slice(&mask, (1, r, t), dev)?;
+            let (lp, _) = gaussian_terms(&mean_t.detach(), &std_t.detach(), &z, &m)?;
+            lp.to_vec1::<f32>()?[0]
+        } else {
+            0.0
+        };
+        self.record(Step {
+            robot: self.robot,
+            sample: Sample {
+                inputs,
+                edges,
+                edge_mask: mask,
+                choice: 0,
+            },
+            explored: explore,
+            old_logp,
+        });
+        Ok(self.features.match_residual(view, ws, &self.weights))
+    }
+}
+
 impl Policy for Actor {
     fn name(&self) -> &str {
         "ppo-rollout"
@@ -255,6 +343,7 @@ impl Policy for Actor {
         let r = match self.contract.kind {
             Kind::Incentive => self.incentive(view, ws),
             Kind::Direct => self.direct(view, ws),
+            Kind::Residual => self.residual(view, ws),
         };
         match r {
             Ok(choice) => choice,
@@ -283,12 +372,13 @@ pub fn rollouts(
     iteration: u64,
 ) -> anyhow::Result<Vec<Rollout>> {
     let shared = Arc::new(Mutex::new(Net::with_weights(net.spec, &net.weights()?)?));
-    let preset = config.preset()?;
     let (t, r) = (config.tasks, config.robots as usize);
     let mut out = Vec::with_capacity(ppo.episodes);
     for e in 0..ppo.episodes as u64 {
-        let scenario_seed = ROLLOUT_SEED + iteration * ppo.episodes as u64 + e;
-        let scenario = preset.generate(config.tasks, config.robots, scenario_seed);
+        let n = iteration * ppo.episodes as u64 + e;
+        let scenario_seed = ROLLOUT_SEED + n;
+        let (preset, tasks, robots) = ppo.cell(config, n)?;
+        let scenario = preset.generate(tasks, robots, scenario_seed);
         let env = Env::new(&scenario);
         let sink = Arc::new(Mutex::new(Vec::new()));
         let draw_seed = mix(ppo.seed, scenario_seed, 0x50_50_4F);

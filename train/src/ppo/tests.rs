@@ -1,4 +1,9 @@
 use super::*;
+use mrta_common::decision::Expert;
+use mrta_common::env::Env;
+use mrta_common::local;
+use mrta_common::preset::Preset;
+use mrta_common::robot::RobotBrain;
 
 fn init(arch: &str) -> Checkpoint {
     let config = TrainConfig {
@@ -162,6 +167,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
         own_row: false,
         epochs: 1,
         entropy: 0.01,
+        cells: Vec::new(),
     };
     let report = crate::cli::run(&args, "mrta train --method ppo").expect("ppo run");
     assert_eq!(report.steps, 1);
@@ -191,9 +197,18 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
 
 #[test]
 fn the_loss_log_prob_at_the_rollout_weights_is_the_rollouts() {
-    for (arch, own_row) in [("bigcam", false), ("bigcam", true), ("capam", false)] {
+    for (arch, own_row) in [
+        ("bigcam", false),
+        ("bigcam", true),
+        ("capam", false),
+        ("bigcam-residual", true),
+    ] {
         let config = PpoConfig { own_row, ..ppo() };
         let mut p = Ppo::from_imitation(init(arch), config, "test".into()).expect("ppo");
+        if arch == "bigcam-residual" {
+            // A trained-looking start: the untrained log factors are all 0.
+            set_gain(&mut p.net, 0.7);
+        }
         let ro = rollouts(&p.net, &p.config, &p.ppo, 0).expect("rollouts");
         let steps: Vec<&Step> = ro
             .iter()
@@ -223,6 +238,16 @@ fn the_loss_log_prob_at_the_rollout_weights_is_the_rollouts() {
                 lognormal_terms(
                     &output(&out, "weight_mean").expect("m"),
                     &output(&out, "weight_std").expect("s"),
+                    &b.edges,
+                    &b.edge_mask,
+                )
+                .expect("terms")
+                .0
+            }
+            Kind::Residual => {
+                gaussian_terms(
+                    &output(&out, "log_factor").expect("m"),
+                    &output(&out, "log_factor_std").expect("s"),
                     &b.edges,
                     &b.edge_mask,
                 )
@@ -297,5 +322,117 @@ fn the_rollout_draws_and_log_probs_are_the_deployed_policys() {
                 }
             }
         }
+    }
+}
+
+/// Sets the residual network's gain (the parameter that multiplies its logits; 0 untrained).
+fn set_gain(net: &mut Net, gain: f32) {
+    let mut w = net.weights().expect("w");
+    let at = w
+        .iter()
+        .position(|p| p.len() == 1)
+        .expect("the gain is the only one-element parameter");
+    w[at] = vec![gain];
+    *net = Net::with_weights(net.spec, &w).expect("net");
+}
+
+/// The residual policy untrained is the expert: with no exploration every rollout completes
+/// exactly what the expert completes on its scenario, also on worlds larger than the crop
+/// (where the rest of the bigraph keeps the expert's weights); a non-zero correction changes
+/// some episode; an update moves the gain off 0, and the export runs as a policy file.
+#[test]
+fn the_untrained_residual_is_the_expert_and_ppo_moves_it() {
+    let greedy = PpoConfig {
+        epsilon: 0.0,
+        episodes: 4,
+        cells: vec![
+            "20x3".parse().expect("cell"),
+            "capamtd:45x7".parse().expect("cell"),
+        ],
+        ..ppo()
+    };
+    let mut p = Ppo::from_imitation(init("bigcam-residual"), greedy, "test".into()).expect("ppo");
+    let ro = rollouts(&p.net, &p.config, &p.ppo, 0).expect("rollouts");
+    for (n, r) in ro.iter().enumerate() {
+        let (preset, tasks, robots) = p.ppo.cell(&p.config, n as u64).expect("cell");
+        let want = [(Preset::Bigcam, 20, 3), (Preset::Capamtd, 45, 7)][n % 2];
+        assert_eq!((preset, tasks, robots), want);
+        let env = Env::new(&preset.generate(tasks, robots, r.scenario_seed));
+        let brains = (0..env.robots)
+            .map(|k| RobotBrain::new(&env, k, Box::new(Expert)))
+            .collect();
+        let episode = local::run(&env, brains, &mut local::Quiet);
+        let done = episode.world.done_at.iter().filter(|d| d.is_some()).count();
+        assert_eq!(
+            r.expert_completion,
+            done as f64 / tasks as f64,
+            "the world of cell {n}"
+        );
+        assert_eq!(
+            r.completion, r.expert_completion,
+            "rollout {n} is the expert's"
+        );
+        assert!(r.steps.iter().all(|s| !s.explored));
+    }
+    set_gain(&mut p.net, 5.0);
+    let changed = rollouts(&p.net, &p.config, &p.ppo, 0).expect("rollouts");
+    assert!(
+        changed
+            .iter()
+            .zip(&ro)
+            .any(|(a, b)| a.completion != b.completion),
+        "a correction of up to e changes some episode"
+    );
+    let mut p = run("bigcam-residual", 1);
+    assert!(p.curve[0].policy_decisions > 0, "{:?}", p.curve[0]);
+    let w = p.net.weights().expect("w");
+    let gain = w.iter().find(|v| v.len() == 1).expect("gain")[0];
+    assert!(gain != 0.0, "the update moved the gain");
+    let dir = tempfile::tempdir().expect("dir");
+    let path = dir.path().join("residual.onnx");
+    set_gain(&mut p.net, gain);
+    mrta_policy::writer::write(&p.net.export().expect("export"), &path).expect("write");
+    let held_out = crate::data::scenarios(Preset::Bigcam, 20, 3, 77, 1);
+    let stats = crate::eval::evaluate(&path.to_string_lossy(), &held_out, 0).expect("a policy");
+    assert_eq!(stats.scenarios, 1);
+}
+
+#[test]
+fn gaussian_terms_match_the_closed_form() {
+    let dev = &Device::Cpu;
+    let (m, s, z) = (0.2f64, 0.15f64, -0.05f64);
+    let t = |v: f64| Tensor::from_vec(vec![v as f32], (1, 1, 1), dev).expect("t");
+    let (lp, ent) = gaussian_terms(&t(m), &t(s), &t(z), &t(1.0)).expect("terms");
+    let want = -s.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln() - (z - m).powi(2) / (2.0 * s * s);
+    let got = f64::from(lp.to_vec1::<f32>().expect("v")[0]);
+    assert!((got - want).abs() < 1e-4, "{got} vs {want}");
+    let want_ent = 0.5 + 0.5 * (2.0 * std::f64::consts::PI * s * s).ln();
+    let got_ent = f64::from(ent.to_vec1::<f32>().expect("v")[0]);
+    assert!((got_ent - want_ent).abs() < 1e-4, "{got_ent} vs {want_ent}");
+    // Masked edges count for nothing.
+    let (lp, _) = gaussian_terms(&t(m), &t(s), &t(z), &t(0.0)).expect("terms");
+    assert_eq!(lp.to_vec1::<f32>().expect("v")[0], 0.0);
+}
+
+#[test]
+fn rollout_cells_parse_and_refuse_by_name() {
+    let c: RolloutCell = "capamtd:100x13".parse().expect("cell");
+    assert_eq!(
+        (c.preset.as_deref(), c.tasks, c.robots),
+        (Some("capamtd"), 100, 13)
+    );
+    assert_eq!(c.to_string(), "capamtd:100x13");
+    assert_eq!(
+        "50x6".parse::<RolloutCell>().expect("cell").to_string(),
+        "50x6"
+    );
+    for (bad, says) in [
+        ("nowhere:50x6", "unknown preset"),
+        ("50by6", "expected [PRESET:]TASKSxROBOTS"),
+        ("0x6", "tasks must be 1"),
+        ("50xmany", "not a number of robots"),
+    ] {
+        let err = bad.parse::<RolloutCell>().expect_err(bad);
+        assert!(err.contains(says), "{bad}: {err}");
     }
 }
