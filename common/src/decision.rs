@@ -297,6 +297,21 @@ impl Workspace {
     /// products by far.) So each row keeps the sure edges and the heaviest of the few in the
     /// band between, ranked as `build_graph` ranks them (weight, then column).
     pub fn build_expert_graph(&mut self, env: &Env) {
+        self.build_mixed_graph(env, |_| true, |omega, _, _| omega);
+    }
+
+    /// [`Workspace::build_graph`] where the rows with `expert(row)` weigh the expert incentive
+    /// (their `weight` is not called) and keep their edges by class as
+    /// [`Workspace::build_expert_graph`] does; the other rows as `build_graph` with `weight`.
+    /// The same graph, bit for bit, as `build_graph` with a `weight` that returns the expert
+    /// weight on the expert rows (a residual policy: corrections on the cropped rows, the
+    /// expert on the rest).
+    pub fn build_mixed_graph(
+        &mut self,
+        env: &Env,
+        expert: impl Fn(usize) -> bool,
+        mut weight: impl FnMut(f64, usize, usize) -> f64,
+    ) {
         let keep = self.rows.len();
         let cols = self.open.len();
         self.graph.reset(cols);
@@ -336,6 +351,20 @@ impl Workspace {
             let omega = &self.omega[class * cols..(class + 1) * cols];
             let (at, sure, band, edges) = self.picks_at[class];
             self.graph.push_row();
+            if !expert(r) {
+                self.candidates.clear();
+                for (c, (&i, &om)) in self.open.iter().zip(omega).enumerate() {
+                    if !om.is_nan() {
+                        let w = weight(om, r, c) * tie_break(row.robot, i);
+                        self.candidates.push((w, c));
+                    }
+                }
+                keep_heaviest(&mut self.candidates, keep);
+                for &(w, c) in &self.candidates {
+                    self.graph.push_edge(c, w);
+                }
+                continue;
+            }
             let w = |c: usize| omega[c] * tie_break(row.robot, self.open[c]);
             if edges <= keep {
                 for (c, om) in omega.iter().enumerate() {
@@ -564,7 +593,8 @@ mod tests {
     }
 
     /// Decides as the expert, after checking at every decision that the expert's graph by
-    /// class equals `build_graph` with the expert weight.
+    /// class equals `build_graph` with the expert weight, and the mixed graph (some rows
+    /// corrected) equals `build_graph` with the same weights.
     struct Check {
         graphs: Arc<AtomicUsize>,
         banded: Arc<AtomicUsize>,
@@ -579,6 +609,25 @@ mod tests {
                 return None;
             }
             ws.build_rows(view);
+            // Mixed: every third row corrected (by a factor per column), the rest expert.
+            let corrected = |r: usize| r % 3 == 1;
+            let scale = |omega: f64, r: usize, c: usize| {
+                if corrected(r) {
+                    omega * (1.0 + 0.01 * (c % 7) as f64)
+                } else {
+                    omega
+                }
+            };
+            ws.build_graph(view.env, scale);
+            let want = edges(&ws.graph);
+            ws.build_mixed_graph(view.env, |r| !corrected(r), scale);
+            assert_eq!(
+                edges(&ws.graph),
+                want,
+                "mixed: t = {}, robot {}",
+                view.t,
+                view.me
+            );
             ws.build_graph(view.env, |omega, _, _| omega);
             let want = edges(&ws.graph);
             ws.build_expert_graph(view.env);
@@ -598,7 +647,7 @@ mod tests {
     }
 
     #[test]
-    fn the_expert_graph_by_class_is_build_graph_bit_for_bit() {
+    fn the_expert_and_mixed_graphs_by_class_are_build_graph_bit_for_bit() {
         let (graphs, banded) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
         for (preset, tasks, robots, seed, twins) in [
             (Preset::Bigcam, 60, 6, 1, false),

@@ -209,18 +209,24 @@ impl Features {
     ) -> Option<u32> {
         let t = self.t;
         let (rows, cols) = (&self.row_slot, &self.col_slot);
-        ws.build_graph(view.env, |om, r, c| {
-            let (a, b) = (rows[r], cols[c]);
-            if a == DROPPED || b == DROPPED {
-                return om;
-            }
-            let lf = log_factor[a * t + b];
-            if lf == 0.0 {
-                om
-            } else {
-                om * lf.exp()
-            }
-        });
+        // The rows outside the crop are the expert's: their kept edges by class (the
+        // expert's fast path), the same graph as `build_graph` would give.
+        ws.build_mixed_graph(
+            view.env,
+            |r| rows[r] == DROPPED,
+            |om, r, c| {
+                let (a, b) = (rows[r], cols[c]);
+                if a == DROPPED || b == DROPPED {
+                    return om;
+                }
+                let lf = log_factor[a * t + b];
+                if lf == 0.0 {
+                    om
+                } else {
+                    om * lf.exp()
+                }
+            },
+        );
         ws.own_match()
     }
 

@@ -80,10 +80,16 @@ fn parity(arch: Arch, hyper: Hyper, t: usize, r: usize, seed: u64) -> f32 {
     };
     let mut net = Net::new(spec).expect("net");
     if arch == Arch::BigCamResidual {
-        // The untrained gain is 0 (every log factor 0): compare at a trained-looking one.
+        // The untrained query projection is 0 (every log factor 0): compare at a
+        // trained-looking one.
         let mut w = net.weights().expect("w");
-        let gain = w.iter_mut().find(|p| p.len() == 1).expect("the gain");
-        *gain = vec![0.3];
+        let query = w
+            .iter_mut()
+            .find(|p| p.len() > 1 && p.iter().all(|&v| v == 0.0))
+            .expect("the zero-initialised query projection");
+        for (i, v) in query.iter_mut().enumerate() {
+            *v = 0.3 * ((i as f32) * 0.618_034).sin();
+        }
         net = Net::with_weights(spec, &w).expect("net");
     }
     let bytes = encode(&net.export().expect("export"));

@@ -55,13 +55,19 @@ pub fn forward<O: Ops>(b: &mut O, spec: &ArchSpec) -> Result<Kind, O::Error> {
                 }
                 Kind::Incentive
             } else {
-                // log_factor = B tanh(g l), with the gain g a parameter that starts at 0: the
-                // untrained file outputs exactly 0 on every edge, so it decides as the expert.
+                // log_factor = B tanh((g Wq)(et Wk)^T / sqrt(h)), the decoder's compatibility
+                // with its query projection Wq starting at 0: the untrained file outputs exactly
+                // 0 on every edge, so it decides as the expert, and the first updates reach
+                // every entry of Wq (a zero scalar gain on the logits would give them one
+                // direction to learn in, and none to the encoders).
                 let g = mha(b, &q, &et, Some(&bias), hp)?;
-                let l = compat(b, &g, &et, hp)?;
-                let gain = b.param(&[1], 0.0)?;
-                let gl = b.mul(&l, &gain)?;
-                let th = b.tanh(&gl)?;
+                let wq = b.param(&[h, h], 0.0)?;
+                let qp = b.matmul(&g, &wq)?;
+                let kp = b.linear(&et, h, h, false)?;
+                let kt = b.transpose(&kp, &[0, 2, 1])?;
+                let s = b.matmul(&qp, &kt)?;
+                let s = b.mul_scalar(&s, 1.0 / (h as f32).sqrt())?;
+                let th = b.tanh(&s)?;
                 let lf = b.mul_scalar(&th, RESIDUAL_BOUND)?;
                 b.output(&lf, "log_factor", &dims)?;
                 // log_factor_std in (S_MIN, S_MAX): mid + half tanh(l / C).

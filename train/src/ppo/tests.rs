@@ -207,7 +207,8 @@ fn the_loss_log_prob_at_the_rollout_weights_is_the_rollouts() {
         let mut p = Ppo::from_imitation(init(arch), config, "test".into()).expect("ppo");
         if arch == "bigcam-residual" {
             // A trained-looking start: the untrained log factors are all 0.
-            set_gain(&mut p.net, 0.7);
+            let at = residual_query_at(&p.net.weights().expect("w"));
+            set_query(&mut p.net, at, 0.7);
         }
         let ro = rollouts(&p.net, &p.config, &p.ppo, 0).expect("rollouts");
         let steps: Vec<&Step> = ro
@@ -325,21 +326,31 @@ fn the_rollout_draws_and_log_probs_are_the_deployed_policys() {
     }
 }
 
-/// Sets the residual network's gain (the parameter that multiplies its logits; 0 untrained).
-fn set_gain(net: &mut Net, gain: f32) {
+/// Where the residual network's zero-initialised query projection is among its parameters:
+/// the only parameter that is all zeros untrained (so every log factor is 0).
+fn residual_query_at(w: &[Vec<f32>]) -> usize {
+    let zero: Vec<usize> = (0..w.len())
+        .filter(|&i| w[i].len() > 1 && w[i].iter().all(|&v| v == 0.0))
+        .collect();
+    assert_eq!(zero.len(), 1, "one zero-initialised weight matrix");
+    zero[0]
+}
+
+/// Gives the residual network's query projection (0 untrained) deterministic entries in
+/// [-scale, scale]: a trained-looking residual.
+fn set_query(net: &mut Net, at: usize, scale: f32) {
     let mut w = net.weights().expect("w");
-    let at = w
-        .iter()
-        .position(|p| p.len() == 1)
-        .expect("the gain is the only one-element parameter");
-    w[at] = vec![gain];
+    for (i, v) in w[at].iter_mut().enumerate() {
+        *v = scale * ((i as f32) * 0.618_034).sin();
+    }
     *net = Net::with_weights(net.spec, &w).expect("net");
 }
 
 /// The residual policy untrained is the expert: with no exploration every rollout completes
 /// exactly what the expert completes on its scenario, also on worlds larger than the crop
 /// (where the rest of the bigraph keeps the expert's weights); a non-zero correction changes
-/// some episode; an update moves the gain off 0, and the export runs as a policy file.
+/// some episode; an update moves the query projection off 0, and the export runs as a policy
+/// file.
 #[test]
 fn the_untrained_residual_is_the_expert_and_ppo_moves_it() {
     let greedy = PpoConfig {
@@ -374,7 +385,8 @@ fn the_untrained_residual_is_the_expert_and_ppo_moves_it() {
         );
         assert!(r.steps.iter().all(|s| !s.explored));
     }
-    set_gain(&mut p.net, 5.0);
+    let at = residual_query_at(&p.net.weights().expect("w"));
+    set_query(&mut p.net, at, 5.0);
     let changed = rollouts(&p.net, &p.config, &p.ppo, 0).expect("rollouts");
     assert!(
         changed
@@ -383,14 +395,15 @@ fn the_untrained_residual_is_the_expert_and_ppo_moves_it() {
             .any(|(a, b)| a.completion != b.completion),
         "a correction of up to e changes some episode"
     );
-    let mut p = run("bigcam-residual", 1);
+    let p = run("bigcam-residual", 1);
     assert!(p.curve[0].policy_decisions > 0, "{:?}", p.curve[0]);
     let w = p.net.weights().expect("w");
-    let gain = w.iter().find(|v| v.len() == 1).expect("gain")[0];
-    assert!(gain != 0.0, "the update moved the gain");
+    assert!(
+        w[at].iter().any(|&v| v != 0.0),
+        "the update moved the query projection off 0"
+    );
     let dir = tempfile::tempdir().expect("dir");
     let path = dir.path().join("residual.onnx");
-    set_gain(&mut p.net, gain);
     mrta_policy::writer::write(&p.net.export().expect("export"), &path).expect("write");
     let held_out = crate::data::scenarios(Preset::Bigcam, 20, 3, 77, 1);
     let stats = crate::eval::evaluate(&path.to_string_lossy(), &held_out, 0).expect("a policy");
