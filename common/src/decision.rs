@@ -237,27 +237,8 @@ impl Workspace {
     /// K = the number of rows, can move to one of those K columns that no other row holds
     /// (the other K - 1 rows hold at most K - 1) without losing weight, so some maximum weight
     /// matching of the full graph lies in the kept one, and the kept graph has no better one.
-    pub fn build_graph(&mut self, env: &Env, mut weight: impl FnMut(f64, usize, usize) -> f64) {
-        let keep = self.rows.len();
-        let cols = self.open.len();
-        self.graph.reset(cols);
-        self.assign_classes(env);
-        for (r, row) in self.rows.iter().enumerate() {
-            let class = self.class_of[r];
-            let omega = &self.omega[class * cols..(class + 1) * cols];
-            self.graph.push_row();
-            self.candidates.clear();
-            for (c, (&i, &om)) in self.open.iter().zip(omega).enumerate() {
-                if !om.is_nan() {
-                    let w = weight(om, r, c) * tie_break(row.robot, i);
-                    self.candidates.push((w, c));
-                }
-            }
-            keep_heaviest(&mut self.candidates, keep);
-            for &(w, c) in &self.candidates {
-                self.graph.push_edge(c, w);
-            }
-        }
+    pub fn build_graph(&mut self, env: &Env, weight: impl FnMut(f64, usize, usize) -> f64) {
+        self.build_mixed_graph(env, |_| false, weight);
     }
 
     /// Each row's class (rows that start at the same place and time with the same range and
@@ -318,7 +299,13 @@ impl Workspace {
         self.assign_classes(env);
         self.picks.clear();
         self.picks_at.clear();
-        for class in 0..self.classes.len() {
+        // The sure and band columns of each class, needed by expert rows only.
+        let classes = if (0..keep).any(&expert) {
+            self.classes.len()
+        } else {
+            0
+        };
+        for class in 0..classes {
             let omega = &self.omega[class * cols..(class + 1) * cols];
             self.ranked.clear();
             self.ranked
@@ -349,7 +336,6 @@ impl Workspace {
         for (r, row) in self.rows.iter().enumerate() {
             let class = self.class_of[r];
             let omega = &self.omega[class * cols..(class + 1) * cols];
-            let (at, sure, band, edges) = self.picks_at[class];
             self.graph.push_row();
             if !expert(r) {
                 self.candidates.clear();
@@ -365,6 +351,7 @@ impl Workspace {
                 }
                 continue;
             }
+            let (at, sure, band, edges) = self.picks_at[class];
             let w = |c: usize| omega[c] * tie_break(row.robot, self.open[c]);
             if edges <= keep {
                 for (c, om) in omega.iter().enumerate() {
