@@ -96,6 +96,15 @@ impl std::fmt::Debug for OnnxPolicy {
     }
 }
 
+/// An output as `len` f32 values, or `None` when it is not plain f32 data of that length.
+fn f32s(value: &TValue, len: usize) -> Option<&[f32]> {
+    value
+        .try_as_plain_ram()
+        .and_then(|v| v.as_slice::<f32>())
+        .ok()
+        .filter(|s| s.len() == len)
+}
+
 /// A standard normal draw (Box-Muller, one of the pair), from the stable stream.
 pub fn normal(rng: &mut StableRng) -> f64 {
     let u1 = 1.0 - rng.unit(); // (0, 1]
@@ -302,19 +311,13 @@ impl OnnxPolicy {
         let Some(mean_ix) = self.model.weight_mean() else {
             return self.fallback(view, ws, "the model has no weight_mean");
         };
-        let mean = match outputs[mean_ix]
-            .try_as_plain_ram()
-            .and_then(|v| v.as_slice::<f32>())
-        {
-            Ok(s) if s.len() == r * t => s,
+        let mean = match f32s(&outputs[mean_ix], r * t) {
+            Some(s) => s,
             _ => return self.fallback(view, ws, "weight_mean is not [1, R, T] f32"),
         };
         let std = match (explore, self.model.weight_std()) {
-            (true, Some(ix)) => match outputs[ix]
-                .try_as_plain_ram()
-                .and_then(|v| v.as_slice::<f32>())
-            {
-                Ok(s) if s.len() == r * t => Some(s),
+            (true, Some(ix)) => match f32s(&outputs[ix], r * t) {
+                Some(s) => Some(s),
                 _ => return self.fallback(view, ws, "weight_std is not [1, R, T] f32"),
             },
             _ => None,
@@ -379,19 +382,13 @@ impl OnnxPolicy {
         let Some(ix) = self.model.output(Output::LogFactor) else {
             return self.fallback(view, ws, "the model has no log_factor");
         };
-        let mean = match outputs[ix]
-            .try_as_plain_ram()
-            .and_then(|v| v.as_slice::<f32>())
-        {
-            Ok(s) if s.len() == r * t => s,
+        let mean = match f32s(&outputs[ix], r * t) {
+            Some(s) => s,
             _ => return self.fallback(view, ws, "log_factor is not [1, R, T] f32"),
         };
         let std = match (explore, self.model.output(Output::LogFactorStd)) {
-            (true, Some(ix)) => match outputs[ix]
-                .try_as_plain_ram()
-                .and_then(|v| v.as_slice::<f32>())
-            {
-                Ok(s) if s.len() == r * t => Some(s),
+            (true, Some(ix)) => match f32s(&outputs[ix], r * t) {
+                Some(s) => Some(s),
                 _ => return self.fallback(view, ws, "log_factor_std is not [1, R, T] f32"),
             },
             _ => None,
@@ -446,11 +443,8 @@ impl OnnxPolicy {
         let Some(ix) = self.model.scores() else {
             return self.fallback(view, ws, "the model has no scores");
         };
-        let scores = match outputs[ix]
-            .try_as_plain_ram()
-            .and_then(|v| v.as_slice::<f32>())
-        {
-            Ok(s) if s.len() == t + 1 => s,
+        let scores = match f32s(&outputs[ix], t + 1) {
+            Some(s) => s,
             _ => return self.fallback(view, ws, "scores is not [1, T + 1] f32"),
         };
         // Allowed: the depot (entry 0) and the feasible tasks among the rows fed.

@@ -194,17 +194,36 @@ impl Actor {
         Ok((best > 0).then(|| ws.open[cols[best - 1]]))
     }
 
-    fn incentive(&mut self, view: &View<'_>, ws: &mut Workspace) -> anyhow::Result<Option<u32>> {
+    /// An incentive or residual decision: explored with probability epsilon, when each drawn
+    /// fed feasible edge takes a draw (incentive: a LogNormal weight of mean `weight_mean`,
+    /// std `weight_std`; residual: a normal log factor of mean `log_factor`, std
+    /// `log_factor_std`, rounded to f32 as recorded; with `own_row` only the deciding robot's
+    /// row is drawn), else the mean; then the deployed policy's matching (incentive: the crop,
+    /// `Features::match_on`; residual: one matching over the whole bigraph with the expert's
+    /// weights outside the crop, `Features::match_residual`).
+    fn edge_draws(
+        &mut self,
+        view: &View<'_>,
+        ws: &mut Workspace,
+        residual: bool,
+    ) -> anyhow::Result<Option<u32>> {
+        let (mean_name, std_name) = if residual {
+            ("log_factor", "log_factor_std")
+        } else {
+            ("weight_mean", "weight_std")
+        };
         let inputs = inputs_of(&self.features, view, ws);
         let out = self.forward(&inputs)?;
-        let mean_t = output(&out, "weight_mean")?;
-        let std_t = output(&out, "weight_std")?;
+        let mean_t = output(&out, mean_name)?;
+        let std_t = output(&out, std_name)?;
         let mean = mean_t.flatten_all()?.to_vec1::<f32>()?;
         let std = std_t.flatten_all()?.to_vec1::<f32>()?;
         let explore = self.rng.unit() < self.epsilon;
         let (t, r) = (self.features.t, self.features.r);
         self.weights.clear();
-        self.weights.resize(r * t, f64::NAN);
+        // Unfed edges: no weight (incentive), no correction (residual).
+        self.weights
+            .resize(r * t, if residual { 0.0 } else { f64::NAN });
         let mut edges = vec![0.0f32; r * t];
         let mut mask = vec![0.0f32; r * t];
         for (a, &ri) in self.features.robot_rows.iter().enumerate() {
@@ -217,100 +236,45 @@ impl Actor {
                 }
                 let k = a * t + b;
                 let m = f64::from(mean[k]);
-                anyhow::ensure!(m.is_finite() && m > 0.0, "weight_mean {m}");
-                let w = if draw {
-                    let s = f64::from(std[k]);
-                    anyhow::ensure!(s.is_finite() && s >= 0.0, "weight_std {s}");
-                    lognormal(&mut self.rng, m, s)
-                } else {
-                    m
-                };
-                anyhow::ensure!(w.is_finite() && w > 0.0, "weight {w}");
-                self.weights[k] = w;
-                edges[k] = w as f32;
-                // The edges whose weight the policy drew (all fed ones when not exploring:
-                // then the step stays out of the policy loss).
-                mask[k] = if draw || !explore { 1.0 } else { 0.0 };
-            }
-        }
-        let old_logp = if explore {
-            let dev = &Device::Cpu;
-            let w = Tensor::from_slice(&edges, (1, r, t), dev)?;
-            let m = Tensor::from_slice(&mask, (1, r, t), dev)?;
-            let (lp, _) = lognormal_terms(&mean_t.detach(), &std_t.detach(), &w, &m)?;
-            lp.to_vec1::<f32>()?[0]
-        } else {
-            0.0
-        };
-        self.record(Step {
-            robot: self.robot,
-            sample: Sample {
-                inputs,
-                edges,
-                edge_mask: mask,
-                choice: 0,
-            },
-            explored: explore,
-            old_logp,
-        });
-        // The crop and the matching, exactly as onnx_policy.
-        Ok(self.features.match_on(
-            view,
-            ws,
-            &self.weights,
-            &mut self.row_map,
-            &mut self.col_map,
-        ))
-    }
-}
-
-impl Actor {
-    /// A residual decision: explored with probability epsilon, when each drawn edge's log
-    /// factor is a normal draw (mean `log_factor`, std `log_factor_std`; with `own_row` only
-    /// the deciding robot's row is drawn), else the mean; then one matching over the whole
-    /// bigraph, the expert's weights outside the crop (`Features::match_residual`, as
-    /// `onnx_policy`). The log factors used are rounded to f32, as recorded.
-    fn residual(&mut self, view: &View<'_>, ws: &mut Workspace) -> anyhow::Result<Option<u32>> {
-        let inputs = inputs_of(&self.features, view, ws);
-        let out = self.forward(&inputs)?;
-        let mean_t = output(&out, "log_factor")?;
-        let std_t = output(&out, "log_factor_std")?;
-        let mean = mean_t.flatten_all()?.to_vec1::<f32>()?;
-        let std = std_t.flatten_all()?.to_vec1::<f32>()?;
-        let explore = self.rng.unit() < self.epsilon;
-        let (t, r) = (self.features.t, self.features.r);
-        self.weights.clear();
-        self.weights.resize(r * t, 0.0);
-        let mut edges = vec![0.0f32; r * t];
-        let mut mask = vec![0.0f32; r * t];
-        for (a, &ri) in self.features.robot_rows.iter().enumerate() {
-            let row = &ws.rows[ri];
-            let draw = explore && (!self.own_row || (ri == 0 && ws.own_row));
-            for (b, &c) in self.features.task_cols.iter().enumerate() {
-                if expert_edge(view.env, row, ws.open[c]).is_none() {
-                    continue;
+                anyhow::ensure!(m.is_finite() && (residual || m > 0.0), "{mean_name} {m}");
+                let s = f64::from(std[k]);
+                if draw {
+                    anyhow::ensure!(s.is_finite() && s >= 0.0, "{std_name} {s}");
                 }
-                let k = a * t + b;
-                let m = f64::from(mean[k]);
-                anyhow::ensure!(m.is_finite(), "log_factor {m}");
-                let z = if draw {
-                    let s = f64::from(std[k]);
-                    anyhow::ensure!(s.is_finite() && s >= 0.0, "log_factor_std {s}");
-                    (m + s * normal(&mut self.rng)) as f32
+                let (value, edge) = if residual {
+                    let z = if draw {
+                        (m + s * normal(&mut self.rng)) as f32
+                    } else {
+                        mean[k]
+                    };
+                    anyhow::ensure!(z.is_finite(), "log factor {z}");
+                    (f64::from(z), z)
                 } else {
-                    mean[k]
+                    let w = if draw {
+                        lognormal(&mut self.rng, m, s)
+                    } else {
+                        m
+                    };
+                    anyhow::ensure!(w.is_finite() && w > 0.0, "weight {w}");
+                    (w, w as f32)
                 };
-                anyhow::ensure!(z.is_finite(), "log factor {z}");
-                self.weights[k] = f64::from(z);
-                edges[k] = z;
+                self.weights[k] = value;
+                edges[k] = edge;
+                // The edges the policy drew (all fed ones when not exploring: then the step
+                // stays out of the policy loss).
                 mask[k] = if draw || !explore { 1.0 } else { 0.0 };
             }
         }
         let old_logp = if explore {
             let dev = &Device::Cpu;
-            let z = Tensor::from_slice(&edges, (1, r, t), dev)?;
+            let x = Tensor::from_slice(&edges, (1, r, t), dev)?;
             let m = Tensor::from_slice(&mask, (1, r, t), dev)?;
-            let (lp, _) = gaussian_terms(&mean_t.detach(), &std_t.detach(), &z, &m)?;
+            let terms = if residual {
+                gaussian_terms
+            } else {
+                lognormal_terms
+            };
+            let (lp, _) = terms(&mean_t.detach(), &std_t.detach(), &x, &m)?;
             lp.to_vec1::<f32>()?[0]
         } else {
             0.0
@@ -326,7 +290,18 @@ impl Actor {
             explored: explore,
             old_logp,
         });
-        Ok(self.features.match_residual(view, ws, &self.weights))
+        if residual {
+            Ok(self.features.match_residual(view, ws, &self.weights))
+        } else {
+            // The crop and the matching, exactly as onnx_policy.
+            Ok(self.features.match_on(
+                view,
+                ws,
+                &self.weights,
+                &mut self.row_map,
+                &mut self.col_map,
+            ))
+        }
     }
 }
 
@@ -341,9 +316,9 @@ impl Policy for Actor {
         }
         self.features.select(&self.contract, view, ws);
         let r = match self.contract.kind {
-            Kind::Incentive => self.incentive(view, ws),
+            Kind::Incentive => self.edge_draws(view, ws, false),
             Kind::Direct => self.direct(view, ws),
-            Kind::Residual => self.residual(view, ws),
+            Kind::Residual => self.edge_draws(view, ws, true),
         };
         match r {
             Ok(choice) => choice,
