@@ -227,15 +227,7 @@ fn loss(net: &mut Net, b: &data::Batch) -> anyhow::Result<(Tensor, f64)> {
             let em = (dm.sqr()? * mask)?.sum_all()?.broadcast_div(&n)?;
             let ds = (std - (&target + 0.1f64.ln())?)?;
             let es = (ds.sqr()? * mask)?.sum_all()?.broadcast_div(&n)?;
-            let close = (dm
-                .abs()?
-                .lt(1.1f64.ln())?
-                .to_dtype(candle_core::DType::F32)?
-                * mask)?
-                .sum_all()?
-                .broadcast_div(&n)?
-                .to_scalar::<f32>()?;
-            Ok(((em + (es * 0.1)?)?, f64::from(close)))
+            Ok(((em + (es * 0.1)?)?, within_10_percent(&dm, mask, &n)?))
         }
         Kind::Residual => {
             // The expert is a log factor of 0 on every edge: the untrained residual network
@@ -246,15 +238,7 @@ fn loss(net: &mut Net, b: &data::Batch) -> anyhow::Result<(Tensor, f64)> {
                 .get("log_factor")
                 .ok_or_else(|| anyhow::anyhow!("no log_factor"))?;
             let el = (lf.sqr()? * mask)?.sum_all()?.broadcast_div(&n)?;
-            let close = (lf
-                .abs()?
-                .lt(1.1f64.ln())?
-                .to_dtype(candle_core::DType::F32)?
-                * mask)?
-                .sum_all()?
-                .broadcast_div(&n)?
-                .to_scalar::<f32>()?;
-            Ok((el, f64::from(close)))
+            Ok((el, within_10_percent(lf, mask, &n)?))
         }
         Kind::Direct => {
             let scores = out
@@ -683,4 +667,17 @@ fn write_curve(trainer: &Trainer, out: &Path) -> anyhow::Result<()> {
             },
         ],
     )
+}
+
+/// The share of the masked edges whose log-space error `d` is under ln 1.1 (within 10 %).
+fn within_10_percent(d: &Tensor, mask: &Tensor, n: &Tensor) -> candle_core::Result<f64> {
+    let close = (d
+        .abs()?
+        .lt(1.1f64.ln())?
+        .to_dtype(candle_core::DType::F32)?
+        * mask)?
+        .sum_all()?
+        .broadcast_div(n)?
+        .to_scalar::<f32>()?;
+    Ok(f64::from(close))
 }
