@@ -53,6 +53,13 @@ pub struct Workspace {
     omega: Vec<f64>,
     /// (start, time, range, speed) of each class in `omega`.
     classes: Vec<(Point, f64, f64, f64)>,
+    /// Per class: its number of edges; whether `omega` holds every edge's weight (a class
+    /// with a row that is not the expert's); its first row.
+    class_edges: Vec<usize>,
+    class_full: Vec<bool>,
+    first_row: Vec<usize>,
+    /// The open tasks' facts in columns, for the approximate ranking of `assign_classes`.
+    open_facts: OpenFacts,
     /// Each row's class; `build_expert_graph`: per class the columns sure to be kept and the
     /// columns of its band (`picks[picks_at[c]..]`: sure ones, then band ones), how many of
     /// each, and the class's edge count.
@@ -66,6 +73,67 @@ pub struct Workspace {
 /// The band of `Workspace::build_expert_graph`: a tie-break factor is in [1, 1 + 1e-9), so
 /// only expert weights within this factor of the threshold can trade places with it.
 const TIE_BAND: f64 = 1.0 + 2e-9;
+
+/// x, y, deadline and d(x, depot) of each open task, one vector each (column order).
+#[derive(Debug, Default)]
+struct OpenFacts {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    deadline: Vec<f64>,
+    to_depot: Vec<f64>,
+}
+
+impl OpenFacts {
+    fn reserve(&mut self, tasks: usize) {
+        for v in [
+            &mut self.x,
+            &mut self.y,
+            &mut self.deadline,
+            &mut self.to_depot,
+        ] {
+            v.reserve(tasks);
+        }
+    }
+
+    fn fill(&mut self, env: &Env, open: &[u32]) {
+        for v in [
+            &mut self.x,
+            &mut self.y,
+            &mut self.deadline,
+            &mut self.to_depot,
+        ] {
+            v.clear();
+        }
+        for &i in open {
+            let t = env.task(i);
+            self.x.push(t.pos.x);
+            self.y.push(t.pos.y);
+            self.deadline.push(t.deadline);
+            self.to_depot.push(t.to_depot);
+        }
+    }
+}
+
+/// A bound on the relative error of [`exp_poly`] on [-1, 0] (its remainder: below 4.3e-6).
+const APPROX_EXP_ERROR: f64 = 2e-5;
+
+/// exp(x) to within [`APPROX_EXP_ERROR`] (relative) for x in [-1, 0], where the expert's
+/// exponent -f / alpha lies (0 <= f <= deadline <= alpha): e^-1/2 e^y, y = x + 1/2, by
+/// Taylor to y^6 (remainder below 0.5^7 / 7! e^1/2 / e^-1/2 < 4.3e-6). Branch-free, so that
+/// a loop over a class's columns vectorises. For ranking edges only: a weight that reaches the bigraph is always
+/// `expert_edge`'s.
+#[inline]
+fn exp_poly(x: f64) -> f64 {
+    let y = x + 0.5;
+    let p = 1.0 / 720.0;
+    let p = p * y + 1.0 / 120.0;
+    let p = p * y + 1.0 / 24.0;
+    let p = p * y + 1.0 / 6.0;
+    let p = p * y + 0.5;
+    let p = p * y + 1.0;
+    let p = p * y + 1.0;
+    0.606_530_659_712_633_4 * p
+}
 
 /// A policy: given the view and the prepared workspace (outstanding, open, feasible filled in),
 /// proposes a task for the deciding robot, or none. The engine enforces feasibility.
@@ -139,6 +207,10 @@ impl Workspace {
         ws.candidates.reserve(tasks);
         ws.omega.reserve(robots * tasks);
         ws.classes.reserve(robots);
+        ws.class_edges.reserve(robots);
+        ws.class_full.reserve(robots);
+        ws.first_row.reserve(robots);
+        ws.open_facts.reserve(tasks);
         ws.class_of.reserve(robots);
         ws.picks.reserve(robots * tasks);
         ws.picks_at.reserve(robots);
@@ -242,27 +314,113 @@ impl Workspace {
     }
 
     /// Each row's class (rows that start at the same place and time with the same range and
-    /// speed share one), and each class's expert weights in `omega` (NaN: no edge), in the
-    /// order the rows first meet them.
-    fn assign_classes(&mut self, env: &Env) {
+    /// speed share one), each class's edge count in `class_edges`, and its expert weights in
+    /// `omega` (NaN: no edge), in the order the rows first meet them.
+    ///
+    /// A class whose rows are all `expert` rows with more than `keep` edges keeps only edges
+    /// near its `keep` heaviest (see `build_mixed_graph`): its `omega` holds the exact weight
+    /// of every edge that can be kept and NaN elsewhere. Those are found by a first ranking
+    /// on [`exp_poly`] (relative error below [`APPROX_EXP_ERROR`]), then only they pay for
+    /// `exp`: with `a` the approximate and `e` the exact weights and `a*` the `keep`-th
+    /// largest `a`, the `keep`-th largest `e` is at least `a* / (1 + d)`, so every edge with
+    /// `e >= e* / TIE_BAND` has `a >= a* (1 - d) / ((1 + d) TIE_BAND) >= a* (1 - 3d) /
+    /// TIE_BAND`, the candidates' test. The other classes (and small ones) get every weight.
+    fn assign_classes(&mut self, env: &Env, expert: &impl Fn(usize) -> bool) {
+        let keep = self.rows.len();
         self.classes.clear();
         self.omega.clear();
         self.class_of.clear();
-        for row in &self.rows {
+        self.class_edges.clear();
+        self.class_full.clear();
+        self.first_row.clear();
+        for (r, row) in self.rows.iter().enumerate() {
             let key = (row.start, row.time, row.range, env.robot(row.robot).speed);
             let class = match self.classes.iter().position(|k| *k == key) {
                 Some(class) => class,
                 None => {
                     self.classes.push(key);
-                    self.omega.extend(
-                        self.open
-                            .iter()
-                            .map(|&i| expert_edge(env, row, i).unwrap_or(f64::NAN)),
-                    );
+                    self.class_full.push(false);
+                    self.first_row.push(r);
                     self.classes.len() - 1
                 }
             };
             self.class_of.push(class);
+            if !expert(r) {
+                self.class_full[class] = true;
+            }
+        }
+        let neg_inv_alpha = -1.0 / env.alpha;
+        if self.class_full.iter().any(|full| !full) {
+            self.open_facts.fill(env, &self.open);
+        }
+        for class in 0..self.classes.len() {
+            let row = &self.rows[self.first_row[class]];
+            let at = self.omega.len();
+            if self.class_full[class] {
+                self.omega.extend(
+                    self.open
+                        .iter()
+                        .map(|&i| expert_edge(env, row, i).unwrap_or(f64::NAN)),
+                );
+                let edges = self.omega[at..].iter().filter(|w| !w.is_nan()).count();
+                self.class_edges.push(edges);
+                continue;
+            }
+            // The approximate weights first (NaN: no edge), with the arithmetic and edge test
+            // of `expert_edge`, over the open tasks' facts in columns: a loop that vectorises.
+            let (q, s, range) = (row.start, row.time, row.range);
+            let speed = env.robot(row.robot).speed;
+            let cols = self.open.len();
+            self.omega.resize(at + cols, 0.0);
+            let mut outside = false;
+            let facts = &self.open_facts;
+            let (xs, ys) = (&facts.x[..cols], &facts.y[..cols]);
+            let (deadlines, to_depots) = (&facts.deadline[..cols], &facts.to_depot[..cols]);
+            let out = &mut self.omega[at..at + cols];
+            for c in 0..cols {
+                let (dx, dy) = (q.x - xs[c], q.y - ys[c]);
+                let d = (dx * dx + dy * dy).sqrt();
+                let f = s + d / speed;
+                let l = range - d - to_depots[c];
+                let e = f * neg_inv_alpha;
+                // As `expert_edge`: no edge if late (NaN facts are not late) or l < 0.
+                let late = f > deadlines[c];
+                let edge = !late & (l >= 0.0);
+                outside |= edge & (e < -1.0);
+                out[c] = if edge { l * exp_poly(e) } else { f64::NAN };
+            }
+            let omega = &mut self.omega[at..];
+            if outside {
+                // An exponent below -1 (never: f <= deadline <= alpha): every weight exact.
+                for (w, &i) in omega.iter_mut().zip(&self.open) {
+                    *w = expert_edge(env, row, i).unwrap_or(f64::NAN);
+                }
+                self.class_edges
+                    .push(omega.iter().filter(|w| !w.is_nan()).count());
+                continue;
+            }
+            self.ranked.clear();
+            self.ranked
+                .extend(omega.iter().copied().filter(|w| !w.is_nan()));
+            let edges = self.ranked.len();
+            self.class_edges.push(edges);
+            let lo = if edges > keep {
+                let (_, &mut threshold, _) = self
+                    .ranked
+                    .select_nth_unstable_by(keep - 1, |a, b| b.total_cmp(a));
+                threshold * (1.0 - 3.0 * APPROX_EXP_ERROR) / TIE_BAND
+            } else {
+                f64::NEG_INFINITY
+            };
+            for (w, &i) in omega.iter_mut().zip(&self.open) {
+                if !w.is_nan() {
+                    *w = if *w >= lo {
+                        expert_edge(env, row, i).unwrap_or(f64::NAN)
+                    } else {
+                        f64::NAN
+                    };
+                }
+            }
         }
     }
 
@@ -296,7 +454,7 @@ impl Workspace {
         let keep = self.rows.len();
         let cols = self.open.len();
         self.graph.reset(cols);
-        self.assign_classes(env);
+        self.assign_classes(env, &expert);
         self.picks.clear();
         self.picks_at.clear();
         // The sure and band columns of each class, needed by expert rows only.
@@ -307,10 +465,11 @@ impl Workspace {
         };
         for class in 0..classes {
             let omega = &self.omega[class * cols..(class + 1) * cols];
+            // Every edge that can be kept has its exact weight (`assign_classes`).
             self.ranked.clear();
             self.ranked
                 .extend(omega.iter().copied().filter(|w| !w.is_nan()));
-            let edges = self.ranked.len();
+            let edges = self.class_edges[class];
             let at = self.picks.len();
             let (mut sure, mut band) = (0, 0);
             if edges > keep {
@@ -675,5 +834,21 @@ mod tests {
         );
         assert!(graphs > 500, "{graphs} graphs compared");
         assert!(banded > 50, "only {banded} graphs had a band to rank");
+    }
+
+    /// The ranking exponential is within its stated error on [-1, 0] (where every expert
+    /// exponent lies), with margin.
+    #[test]
+    fn exp_poly_is_within_its_bound() {
+        let n = 200_000;
+        let worst = (0..=n)
+            .map(|k| -(k as f64) / n as f64)
+            .map(|x| ((exp_poly(x) - x.exp()) / x.exp()).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            worst < APPROX_EXP_ERROR / 4.0,
+            "worst relative error {worst:e}"
+        );
+        assert!(worst > 0.0, "a polynomial, not exp");
     }
 }

@@ -71,6 +71,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let node = Node::new(env, brain);
     release_freed_memory();
+    release_loader_code();
     let handshake = Handshake {
         scenario: sha256_hex(scenario.to_json().as_bytes()),
         seed: args.run.seed,
@@ -89,6 +90,49 @@ fn release_freed_memory() {
     // SAFETY: malloc_trim only returns free heap pages to the system; no pointer changes.
     unsafe {
         libc::malloc_trim(0);
+    }
+}
+
+/// Unmaps the pages of this program's machine code that the process has touched so far
+/// (`madvise(MADV_DONTNEED)` on the executable's `r-xp` mappings, Linux only): most of them
+/// ran once, to parse the scenario and to load and optimise the policy (tract's optimiser
+/// alone touches about 12 MiB of code). The code is the file's, unmodified, so a page used
+/// again is mapped again from the page cache on its next call; nothing else changes (the
+/// writable and relocated mappings are left alone). The robot's resident set then holds the
+/// code the decisions and zenoh use, not the loader's on top.
+#[allow(unsafe_code)]
+fn release_loader_code() {
+    #[cfg(target_os = "linux")]
+    {
+        let (Ok(exe), Ok(maps)) = (
+            std::fs::read_link("/proc/self/exe"),
+            std::fs::read_to_string("/proc/self/maps"),
+        ) else {
+            return;
+        };
+        for line in maps.lines() {
+            let mut fields = line.split_whitespace();
+            let (Some(range), Some(perms)) = (fields.next(), fields.next()) else {
+                continue;
+            };
+            // offset, device, inode, then the path.
+            let path = fields.nth(3);
+            if perms != "r-xp" || path != exe.to_str() {
+                continue;
+            }
+            let Some((a, b)) = range.split_once('-') else {
+                continue;
+            };
+            let (Ok(a), Ok(b)) = (usize::from_str_radix(a, 16), usize::from_str_radix(b, 16))
+            else {
+                continue;
+            };
+            // SAFETY: a private mapping of the executable's unmodified, read-only code: after
+            // MADV_DONTNEED its pages fault back in from the file with the same bytes.
+            unsafe {
+                libc::madvise(a as *mut libc::c_void, b - a, libc::MADV_DONTNEED);
+            }
+        }
     }
 }
 
@@ -373,4 +417,42 @@ pub async fn serve(
     }
     net.close(timeout).await;
     result
+}
+
+#[cfg(all(test, target_os = "linux"))]
+mod tests {
+    /// This process's resident file-backed pages (RssFile), KiB.
+    fn rss_file_kib() -> u64 {
+        std::fs::read_to_string("/proc/self/status")
+            .expect("status")
+            .lines()
+            .find_map(|l| l.strip_prefix("RssFile:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+            .expect("RssFile")
+    }
+
+    /// Unmapping the touched code pages lowers the resident file pages, and the code that runs
+    /// afterwards (here, the SPEC's tie-break and a scenario's generation) still gives the
+    /// same results.
+    #[test]
+    fn releasing_the_loader_code_keeps_the_program_working() {
+        let before_values: Vec<f64> = (0..50)
+            .map(|i| mrta_common::decision::tie_break(3, i))
+            .collect();
+        let scenario = mrta_common::preset::Preset::Bigcam.generate(40, 5, 7);
+        let before = rss_file_kib();
+        super::release_loader_code();
+        let after = rss_file_kib();
+        assert!(after < before, "RssFile {before} KiB -> {after} KiB");
+        let after_values: Vec<f64> = (0..50)
+            .map(|i| mrta_common::decision::tie_break(3, i))
+            .collect();
+        assert_eq!(before_values, after_values);
+        assert_eq!(
+            mrta_common::preset::Preset::Bigcam
+                .generate(40, 5, 7)
+                .to_json(),
+            scenario.to_json()
+        );
+    }
 }

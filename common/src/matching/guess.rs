@@ -172,4 +172,68 @@ impl Matcher {
             }
         }
     }
+
+    /// A start for the searches below the level the family guess sees (the tie-break, which
+    /// tells alike rows apart by about 1e-9 of their weight): the augmenting row reduction of
+    /// Jonker and Volgenant, an auction without epsilon, from the guessed potentials. Each
+    /// unplaced row takes its closest column (its dummy, at 0, if no column is closer) and
+    /// lowers that column's potential until the row's second closest is as close, whose
+    /// distance becomes the row's potential; the column's previous holder bids again. At most
+    /// `REDUCE_BIDS` bids per row.
+    ///
+    /// What it leaves is a state of the searches: every reduced cost of a placed row is
+    /// `>= 0` (its second closest set its potential, and columns' potentials only go down),
+    /// its own column's is 0, and a dummy's is `-u >= 0`; the rows it leaves unplaced are
+    /// fresh. A column it priced holds a row from then on. `assign_rest` places the others.
+    pub(super) fn reduce_rows(&mut self, g: &Bigraph) {
+        let rows = g.rows();
+        self.rows.clear();
+        self.rows.resize(rows, RowNode::FRESH);
+        self.queue.clear();
+        self.queue.extend(0..rows as u32);
+        let budget = rows * REDUCE_BIDS;
+        let mut k = 0;
+        while k < self.queue.len() && k < budget {
+            let i = self.queue[k] as usize;
+            k += 1;
+            // The closest two (distance, column) of row i, its dummy a column at 0 that
+            // wins ties.
+            let (mut d1, mut j1) = (0.0, DUMMY);
+            let (mut d2, mut j2) = (f64::INFINITY, NONE);
+            let (idx, ws) = g.slices(i);
+            for (&t, &w) in idx.iter().zip(ws) {
+                let d = -w - self.cols[t as usize].pot;
+                if d < d1 {
+                    (d2, j2) = (d1, j1);
+                    (d1, j1) = (d, t);
+                } else if d < d2 {
+                    (d2, j2) = (d, t);
+                }
+            }
+            if j1 == DUMMY {
+                self.rows[i] = RowNode {
+                    pot: 0.0,
+                    mate: DUMMY,
+                };
+                continue;
+            }
+            let mut take = j1;
+            if d2 > d1 {
+                self.cols[j1 as usize].pot -= d2 - d1;
+            } else if !self.cols[j1 as usize].is_free() && j2 < DUMMY {
+                // As close as a taken column: take the other, displacing no one if free.
+                take = j2;
+            }
+            let prev = self.cols[take as usize].mate;
+            self.cols[take as usize].mate = i as u32;
+            self.rows[i] = RowNode {
+                pot: d2,
+                mate: take,
+            };
+            if prev != NONE {
+                self.rows[prev as usize] = RowNode::FRESH;
+                self.queue.push(prev);
+            }
+        }
+    }
 }

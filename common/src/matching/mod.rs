@@ -37,6 +37,14 @@
 //! down to the tie-break level. The guess runs only when the graph has families and enough
 //! edges per row to pay for it.
 //!
+//! Below the tie-break level the guess knows nothing: alike rows differ by about 1e-9 of their
+//! weight, and sorting them out is a dense assignment problem of its own. From the guessed
+//! prices, `Matcher::reduce_rows` runs Jonker and Volgenant's augmenting row reduction (an
+//! auction without epsilon, at most `REDUCE_BIDS` bids per row): it places most rows, each
+//! at a column within its second best's distance, with potentials that are a valid state of the
+//! searches; the searches then place the rest. If a guessed price is left on a free column
+//! at the end, the solve runs again from the guess alone, then from zero.
+//!
 //! # Ties and determinism
 //!
 //! Within a search, ties are broken deterministically: smallest distance, then a free column (a
@@ -537,6 +545,8 @@ fn assign_directly<A: Adjacency, const MULTI: bool>(
 /// weights proportional within this relative tolerance (robots in the same place and state,
 /// ready at different times, or told apart by the tie-break factor only).
 const ALIKE: f64 = 1e-6;
+/// `reduce_rows` makes at most this many bids per row.
+const REDUCE_BIDS: usize = 2;
 /// The price guess runs when `edges^2 >= GUESS_FROM * rows` (see `Matcher::solve`).
 const GUESS_FROM: f64 = 20_000.0;
 
@@ -565,6 +575,8 @@ pub struct Matcher {
     families: Vec<RowNode>,
     /// Scratch: (weight, column) of the columns a family holds.
     held: Vec<(f64, u32)>,
+    /// Scratch: the rows still to bid in `reduce_rows`.
+    queue: Vec<u32>,
     result: Vec<Option<usize>>,
     /// Tests: guess prices always (`Some(true)`), never, or as `solve` decides (`None`).
     #[cfg(test)]
@@ -597,6 +609,7 @@ impl Matcher {
         reserve_total(&mut self.key, rows);
         reserve_total(&mut self.families, rows);
         reserve_total(&mut self.held, cols);
+        reserve_total(&mut self.queue, rows * (REDUCE_BIDS + 1));
         reserve_total(&mut self.result, rows);
     }
 
@@ -611,6 +624,13 @@ impl Matcher {
         self.reserve(g.rows(), g.cols());
         self.cols.clear();
         if worth && self.find_families(g) {
+            self.guess_prices(g);
+            self.reduce_rows(g);
+            if self.assign_rest_checked(g) {
+                return self.finish();
+            }
+            // A guessed price was left on a free column: the guess alone, then zero.
+            self.cols.clear();
             self.guess_prices(g);
             if self.assign_checked(g) {
                 return self.finish();
@@ -631,6 +651,19 @@ impl Matcher {
     /// potential of a free column must be 0.
     fn assign_checked(&mut self, g: &Bigraph) -> bool {
         self.assign_rows(g);
+        !self.cols.iter().any(|n| n.is_free() && n.pot < 0.0)
+    }
+
+    /// Places the rows `reduce_rows` left unplaced, in order; returns whether the result is
+    /// optimal (as `assign_checked`).
+    fn assign_rest_checked(&mut self, g: &Bigraph) -> bool {
+        self.search.start_phase(g.rows(), g.cols());
+        for row in 0..g.rows() {
+            if self.rows[row].mate == NONE {
+                self.search
+                    .place::<_, false>(g, &mut self.rows, &mut self.cols, row);
+            }
+        }
         !self.cols.iter().any(|n| n.is_free() && n.pot < 0.0)
     }
 

@@ -166,6 +166,78 @@ fn any_starting_prices_give_the_optimum() {
     }
 }
 
+/// The row reduction from any starting prices leaves a valid state of the searches (each
+/// placed row's reduced costs >= 0, 0 on its own column, its dummy's >= 0, rows and columns
+/// agreeing on who holds what, priced columns held), and the searches from it find the
+/// optimum whenever they report one, which from zero prices is always.
+#[test]
+fn the_row_reduction_leaves_a_valid_start() {
+    let mut rng = Mix(0x0A11_0C47);
+    let mut g = Bigraph::new();
+    let mut m = Matcher::new();
+    let mut optimal = 0;
+    for case in 0..3000 {
+        let rows = 1 + rng.below(6);
+        let cols = 1 + rng.below(7);
+        if case % 2 == 0 {
+            random_graph(&mut g, &mut rng, rows, cols, 0.6, case % 4 == 0);
+        } else {
+            let (families, deg) = (1 + rng.below(3), 1 + rng.below(cols));
+            family_graph(&mut g, &mut rng, rows, cols, families, deg);
+        }
+        m.reserve(g.rows(), g.cols());
+        m.cols.clear();
+        let zero = case % 3 == 0;
+        m.cols.extend((0..cols).map(|_| {
+            ColNode::fresh(match rng.below(3) {
+                _ if zero => 0.0,
+                0 => 0.0,
+                _ => -10.0 * rng.unit(),
+            })
+        }));
+        let start: Vec<f64> = m.cols.iter().map(|n| n.pot).collect();
+        m.reduce_rows(&g);
+        for r in 0..g.rows() {
+            let node = m.rows[r];
+            if node.mate == NONE {
+                assert_eq!(node.pot, 0.0, "case {case}: an unplaced row is fresh");
+                continue;
+            }
+            assert!(-node.pot >= -1e-9, "case {case}: row {r}'s dummy");
+            for (c, w) in g.edges(r) {
+                let rc = -w - node.pot - m.cols[c].pot;
+                assert!(rc >= -1e-9, "case {case}: row {r} column {c}: {rc}");
+                if node.mate == c as u32 {
+                    assert!(rc.abs() <= 1e-9, "case {case}: row {r}'s own column: {rc}");
+                    assert_eq!(m.cols[c].mate, r as u32, "case {case}");
+                }
+            }
+        }
+        for (c, n) in m.cols.iter().enumerate() {
+            assert!(n.pot <= start[c], "case {case}: potentials only go down");
+            if n.pot < start[c] {
+                assert!(!n.is_free(), "case {case}: a column it priced is held");
+            }
+        }
+        let checked = m.assign_rest_checked(&g);
+        assert!(
+            checked || !zero,
+            "case {case}: from zero prices no price is left free"
+        );
+        if checked {
+            optimal += 1;
+            let got = m.finish().to_vec();
+            let total = total_weight(&g, &got).expect("a matching of the graph");
+            let (best, _) = brute_force(&g);
+            assert!(
+                close(total, best),
+                "case {case}: {total} against brute force {best}, graph {g:?}"
+            );
+        }
+    }
+    assert!(optimal >= 1000, "only {optimal} of 3000 reported optimal");
+}
+
 #[test]
 fn matches_brute_force_on_small_random_graphs() {
     let mut rng = Mix(0x00C0_FFEE);
