@@ -604,7 +604,8 @@ fn a_resized_file_is_the_same_network_at_other_sizes() {
     assert!(format!("{err:#}").contains("mrta.arch"), "{err:#}");
 }
 
-/// The residual kind (docs/policy-contract.md): an untrained `bigcam-residual` file outputs a
+/// The residual kind (docs/policy-contract.md): an untrained `bigcam-residual` file (and a
+/// `bigcam-residual-centred` one) outputs a
 /// log factor of exactly 0, so with a crop far smaller than the world (8 tasks x 3 robots in
 /// worlds of up to 60 x 9, the rest of the bigraph on the expert's weights) it decides as the
 /// expert, decision for decision, with unlimited and with limited communication; a file whose
@@ -612,21 +613,26 @@ fn a_resized_file_is_the_same_network_at_other_sizes() {
 #[test]
 fn an_untrained_residual_file_decides_as_the_expert() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let spec = ArchSpec {
-        arch: Arch::BigCamResidual,
-        hyper: tiny(),
-        tasks: Size::Fixed(8),
-        robots: Size::Fixed(3),
-        task_graph: mrta_policy::contract::TaskGraph::Feature,
-        seed: 4,
+    let file = |arch: Arch| {
+        let spec = ArchSpec {
+            arch,
+            hyper: tiny(),
+            tasks: Size::Fixed(8),
+            robots: Size::Fixed(3),
+            task_graph: mrta_policy::contract::TaskGraph::Feature,
+            seed: 4,
+        };
+        let path = write(
+            dir.path(),
+            &format!("{}.onnx", arch.name()),
+            &arch::build(&spec).expect("build"),
+        );
+        let model = LoadedModel::load(&path).expect("a residual file loads");
+        assert_eq!(model.contract.kind, mrta_policy::contract::Kind::Residual);
+        path
     };
-    let path = write(
-        dir.path(),
-        "residual.onnx",
-        &arch::build(&spec).expect("build"),
-    );
-    let model = LoadedModel::load(&path).expect("a residual file loads");
-    assert_eq!(model.contract.kind, mrta_policy::contract::Kind::Residual);
+    let path = file(Arch::BigCamResidual);
+    let centred = file(Arch::BigCamResidualCentred);
     let mut envs = vec![];
     for (preset, tasks, robots, seed) in [
         (Preset::Bigcam, 60, 9, 1),
@@ -635,15 +641,19 @@ fn an_untrained_residual_file_decides_as_the_expert() {
         (Preset::Bigcam, 6, 2, 4),
     ] {
         let env = small_env(preset, tasks, robots, seed);
-        let path_spec =
-            PolicySpec::parse(path.to_str().expect("utf-8"), Sampling::default()).expect("spec");
-        let (log, fallbacks) = run(&env, &path_spec, 0);
-        assert_eq!(fallbacks, 0);
-        assert_eq!(
-            log,
-            run_builtin(&env, BuiltinPolicy::Expert, 0),
-            "{preset:?} {tasks}x{robots}"
-        );
+        let expert = run_builtin(&env, BuiltinPolicy::Expert, 0);
+        for file in [&path, &centred] {
+            let spec = PolicySpec::parse(file.to_str().expect("utf-8"), Sampling::default())
+                .expect("spec");
+            let (log, fallbacks) = run(&env, &spec, 0);
+            assert_eq!(fallbacks, 0);
+            assert_eq!(
+                log,
+                expert,
+                "{} {preset:?} {tasks}x{robots}",
+                file.display()
+            );
+        }
         envs.push(env);
     }
     // A constant log factor of -1 on every fed edge: the crop's edges weigh less than the

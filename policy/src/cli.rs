@@ -134,8 +134,9 @@ impl TaskGraphArgs {
 
 #[derive(Debug, Args)]
 pub struct WriteArgs {
-    /// `bigcam` (incentive), `bigcam-residual` (residual: untrained, the expert), `capam` or
-    /// `mlp` (direct): random weights from --seed, to be trained; `expert-incentive`: the SPEC 4.1 rule as a graph (needs --scenario or
+    /// `bigcam` (incentive), `bigcam-residual` or `bigcam-residual-centred` (residual:
+    /// untrained, the expert; centred: each row's log factor has mean 0), `capam` or `mlp`
+    /// (direct): random weights from --seed, to be trained; `expert-incentive`: the SPEC 4.1 rule as a graph (needs --scenario or
     /// --max-range, --speed and --alpha).
     #[arg(long)]
     pub arch: String,
@@ -227,9 +228,9 @@ impl WriteArgs {
         }
         let Some(arch) = Arch::parse(&self.arch) else {
             anyhow::bail!(
-                "--arch: unknown architecture {:?}; expected bigcam, bigcam-residual, capam, mlp \
-                 or expert-incentive",
-                self.arch
+                "--arch: unknown architecture {:?}; expected {} or expert-incentive",
+                self.arch,
+                Arch::names()
             );
         };
         let d = Hyper::PAPER;

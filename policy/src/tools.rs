@@ -393,7 +393,7 @@ pub fn trained_weights(model: &pb::ModelProto) -> anyhow::Result<Trained> {
     };
     let arch = meta("mrta.arch")
         .and_then(|a| Arch::parse(&a))
-        .context("no learned architecture in mrta.arch (bigcam, bigcam-residual, capam or mlp)")?;
+        .with_context(|| format!("no learned architecture in mrta.arch ({})", Arch::names()))?;
     let hyper: Hyper = serde_json::from_str(&meta("mrta.hyper").context("no mrta.hyper")?)
         .context("mrta.hyper")?;
     let graph = model.graph.as_ref().context("no graph")?;
@@ -559,7 +559,7 @@ pub fn bench(decisions: usize) -> anyhow::Result<String> {
 pub fn arch_kind(a: Arch) -> Kind {
     match a {
         Arch::BigCam => Kind::Incentive,
-        Arch::BigCamResidual => Kind::Residual,
+        Arch::BigCamResidual | Arch::BigCamResidualCentred => Kind::Residual,
         Arch::CapAm | Arch::Mlp => Kind::Direct,
     }
 }

@@ -48,7 +48,8 @@ pub struct TrainArgs {
     /// What the policy outputs (a new imitation run; --init and --resume keep theirs).
     #[arg(long, value_enum, required_unless_present_any = ["init", "resume"])]
     pub kind: Option<PolicyKind>,
-    /// Architecture: bigcam (incentive); bigcam-residual (residual); capam or mlp (direct).
+    /// Architecture: bigcam (incentive); bigcam-residual or bigcam-residual-centred
+    /// (residual); capam or mlp (direct).
     /// Default: by --kind.
     #[arg(long)]
     pub arch: Option<String>,

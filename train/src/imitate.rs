@@ -63,8 +63,9 @@ impl TrainConfig {
     pub fn arch(&self) -> anyhow::Result<Arch> {
         Arch::parse(&self.arch).ok_or_else(|| {
             anyhow::anyhow!(
-                "unknown architecture {:?}; known: bigcam, bigcam-residual, capam, mlp",
-                self.arch
+                "unknown architecture {:?}; known: {}",
+                self.arch,
+                Arch::names()
             )
         })
     }
@@ -538,13 +539,16 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             let kind_ok = matches!(
                 (kind, config.arch.as_str()),
                 (PolicyKind::Incentive, "bigcam")
-                    | (PolicyKind::Residual, "bigcam-residual")
+                    | (
+                        PolicyKind::Residual,
+                        "bigcam-residual" | "bigcam-residual-centred"
+                    )
                     | (PolicyKind::Direct, "capam" | "mlp")
             );
             anyhow::ensure!(
                 kind_ok,
                 "--arch {} does not give a {:?} policy (incentive: bigcam; residual: \
-                 bigcam-residual; direct: capam, mlp)",
+                 bigcam-residual, bigcam-residual-centred; direct: capam, mlp)",
                 config.arch,
                 kind
             );

@@ -68,6 +68,33 @@ fn random_inputs(t: usize, r: usize, seed: u64) -> Vec<(Input, Vec<usize>, Vec<f
     out
 }
 
+/// The inputs as the trainer's tensors, by name.
+fn candle_inputs(inputs: &[(Input, Vec<usize>, Vec<f32>)]) -> HashMap<&'static str, Tensor> {
+    inputs
+        .iter()
+        .map(|(i, d, v)| {
+            (
+                i.name(),
+                Tensor::from_slice(v, d.clone(), &Device::Cpu).expect("tensor"),
+            )
+        })
+        .collect()
+}
+
+/// A residual net whose zero-initialised query projection has deterministic entries in
+/// [-0.3, 0.3].
+fn trained_looking(net: &Net, spec: ArchSpec) -> Net {
+    let mut w = net.weights().expect("w");
+    let query = w
+        .iter_mut()
+        .find(|p| p.len() > 1 && p.iter().all(|&v| v == 0.0))
+        .expect("the zero-initialised query projection");
+    for (i, v) in query.iter_mut().enumerate() {
+        *v = 0.3 * ((i as f32) * 0.618_034).sin();
+    }
+    Net::with_weights(spec, &w).expect("net")
+}
+
 /// The largest |candle - tract| over every output, for `arch` with random weights.
 fn parity(arch: Arch, hyper: Hyper, t: usize, r: usize, seed: u64) -> f32 {
     let spec = ArchSpec {
@@ -79,31 +106,15 @@ fn parity(arch: Arch, hyper: Hyper, t: usize, r: usize, seed: u64) -> f32 {
         seed,
     };
     let mut net = Net::new(spec).expect("net");
-    if arch == Arch::BigCamResidual {
+    if arch.is_residual() {
         // The untrained query projection is 0 (every log factor 0): compare at a
         // trained-looking one.
-        let mut w = net.weights().expect("w");
-        let query = w
-            .iter_mut()
-            .find(|p| p.len() > 1 && p.iter().all(|&v| v == 0.0))
-            .expect("the zero-initialised query projection");
-        for (i, v) in query.iter_mut().enumerate() {
-            *v = 0.3 * ((i as f32) * 0.618_034).sin();
-        }
-        net = Net::with_weights(spec, &w).expect("net");
+        net = trained_looking(&net, spec);
     }
     let bytes = encode(&net.export().expect("export"));
     let model = LoadedModel::from_bytes(&bytes, "parity").expect("the export meets the contract");
     let inputs = random_inputs(t, r, seed + 1);
-    let map: HashMap<&'static str, Tensor> = inputs
-        .iter()
-        .map(|(i, d, v)| {
-            (
-                i.name(),
-                Tensor::from_slice(v, d.clone(), &Device::Cpu).expect("tensor"),
-            )
-        })
-        .collect();
+    let map = candle_inputs(&inputs);
     let ours = net.forward(&map).expect("forward");
     let feed: TVec<TValue> = model
         .interface
@@ -154,7 +165,7 @@ fn trainer_forward_equals_tract_on_the_exported_file() {
         heads: 4,
         ..Hyper::PAPER
     };
-    for arch in [Arch::BigCam, Arch::BigCamResidual, Arch::CapAm, Arch::Mlp] {
+    for arch in Arch::ALL {
         for seed in [1, 2] {
             let d = parity(arch, small, 12, 4, seed);
             assert!(d < 1e-4, "{arch:?} seed {seed}: max |diff| {d}");
@@ -331,4 +342,47 @@ pub(crate) mod training {
             "{e}"
         );
     }
+}
+
+/// The centred residual: each real robot row's log factor has mean 0 over the open tasks
+/// (the padding tasks, mask 0, take no part), and is not 0 everywhere; the plain residual's
+/// rows, from the same weights, do not all have mean 0.
+#[test]
+fn the_centred_residual_rows_have_mean_zero_over_the_open_tasks() {
+    let (t, r) = (12, 4);
+    let small = Hyper {
+        hidden: 16,
+        heads: 4,
+        ..Hyper::PAPER
+    };
+    let inputs = random_inputs(t, r, 9);
+    let map = candle_inputs(&inputs);
+    let open = t - 2; // random_inputs' real tasks
+    let row_means = |arch: Arch| {
+        let spec = ArchSpec {
+            arch,
+            hyper: small,
+            tasks: Size::Fixed(t),
+            robots: Size::Fixed(r),
+            task_graph: mrta_policy::contract::TaskGraph::Feature,
+            seed: 3,
+        };
+        let mut net = trained_looking(&Net::new(spec).expect("net"), spec);
+        let lf = net.forward(&map).expect("forward")["log_factor"]
+            .flatten_all()
+            .expect("flat")
+            .to_vec1::<f32>()
+            .expect("vec");
+        assert!(
+            lf.iter().any(|v| v.abs() > 1e-3),
+            "{arch:?}: a log factor not 0"
+        );
+        (0..r)
+            .map(|a| lf[a * t..a * t + open].iter().sum::<f32>() / open as f32)
+            .collect::<Vec<f32>>()
+    };
+    let centred = row_means(Arch::BigCamResidualCentred);
+    assert!(centred.iter().all(|m| m.abs() < 1e-6), "{centred:?}");
+    let plain = row_means(Arch::BigCamResidual);
+    assert!(plain.iter().any(|m| m.abs() > 1e-4), "{plain:?}");
 }

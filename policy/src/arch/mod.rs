@@ -88,6 +88,11 @@ pub enum Arch {
     /// Residual: BiG-CAM's encoders and decoders, whose outputs are a bounded log-correction
     /// of the expert incentive (log_factor, log_factor_std); untrained, it is the expert.
     BigCamResidual,
+    /// Residual, mean-neutral: as `BigCamResidual`, with each robot row's log factor centred
+    /// over the crop's open tasks (the row's geometric mean weight is the expert's), so a
+    /// correction re-ranks a robot's tasks without raising or lowering the robot against the
+    /// rows outside the crop.
+    BigCamResidualCentred,
     /// Direct: GCAPS task encoder, robot context, single-glimpse MHA decoder (scores).
     CapAm,
     /// Direct: the CapAM decoder on an MLP task encoder (the CAPAM-TD paper's MLP-RL).
@@ -99,15 +104,32 @@ impl Arch {
         match self {
             Arch::BigCam => "bigcam",
             Arch::BigCamResidual => "bigcam-residual",
+            Arch::BigCamResidualCentred => "bigcam-residual-centred",
             Arch::CapAm => "capam",
             Arch::Mlp => "mlp",
         }
     }
 
     pub fn parse(s: &str) -> Option<Arch> {
-        [Arch::BigCam, Arch::BigCamResidual, Arch::CapAm, Arch::Mlp]
-            .into_iter()
-            .find(|a| a.name() == s)
+        Arch::ALL.into_iter().find(|a| a.name() == s)
+    }
+
+    pub const ALL: [Arch; 5] = [
+        Arch::BigCam,
+        Arch::BigCamResidual,
+        Arch::BigCamResidualCentred,
+        Arch::CapAm,
+        Arch::Mlp,
+    ];
+
+    /// Every name, for messages: "bigcam, bigcam-residual, ...".
+    pub fn names() -> String {
+        Arch::ALL.map(Arch::name).join(", ")
+    }
+
+    /// A residual incentive (a log-correction of the expert).
+    pub fn is_residual(self) -> bool {
+        matches!(self, Arch::BigCamResidual | Arch::BigCamResidualCentred)
     }
 }
 

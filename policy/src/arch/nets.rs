@@ -34,7 +34,7 @@ pub fn forward<O: Ops>(b: &mut O, spec: &ArchSpec) -> Result<Kind, O::Error> {
     )?;
     let rm = b.input("robot_mask", &[one.clone(), r.clone()])?;
     let kind = match spec.arch {
-        Arch::BigCam | Arch::BigCamResidual => {
+        Arch::BigCam | Arch::BigCamResidual | Arch::BigCamResidualCentred => {
             let tg = b.input("task_graph", &[one.clone(), t.clone(), t.clone()])?;
             let rg = b.input("robot_graph", &[one.clone(), r.clone(), r.clone()])?;
             let et = gcaps(b, &tf, TASK_FEATURES, &tg, &tm, hp)?;
@@ -68,7 +68,19 @@ pub fn forward<O: Ops>(b: &mut O, spec: &ArchSpec) -> Result<Kind, O::Error> {
                 let s = b.matmul(&qp, &kt)?;
                 let s = b.mul_scalar(&s, 1.0 / (h as f32).sqrt())?;
                 let th = b.tanh(&s)?;
-                let lf = b.mul_scalar(&th, RESIDUAL_BOUND)?;
+                let mut lf = b.mul_scalar(&th, RESIDUAL_BOUND)?;
+                if spec.arch == Arch::BigCamResidualCentred {
+                    // Minus the row's mean over the open tasks: [1, R, T] - [1, R, 1].
+                    let tm3 = b.unsqueeze(&tm, &[1])?;
+                    let m = b.mul(&lf, &tm3)?;
+                    let s = b.reduce_sum(&m, &[2], true)?;
+                    let n = b.reduce_sum(&tm, &[1], true)?;
+                    let n = b.max_scalar(&n, 1.0)?;
+                    let n = b.unsqueeze(&n, &[2])?;
+                    let mean = b.div(&s, &n)?;
+                    let neg = b.mul_scalar(&mean, -1.0)?;
+                    lf = b.add(&lf, &neg)?;
+                }
                 b.output(&lf, "log_factor", &dims)?;
                 // log_factor_std in (S_MIN, S_MAX): mid + half tanh(l / C).
                 let g = mha(b, &q, &et, Some(&bias), hp)?;

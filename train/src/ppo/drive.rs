@@ -45,7 +45,8 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 path.display()
             );
             let c = Checkpoint::load(path)?;
-            let incentive = matches!(c.config.arch()?, Arch::BigCam | Arch::BigCamResidual);
+            let incentive =
+                matches!(c.config.arch()?, Arch::BigCam) || c.config.arch()?.is_residual();
             let ppo = PpoConfig {
                 episodes: args.episodes,
                 epsilon: args.epsilon,
