@@ -54,7 +54,7 @@ pub struct Workspace {
     /// (start, time, range, speed) of each class in `omega`.
     classes: Vec<(Point, f64, f64, f64)>,
     /// Per class: its number of edges; whether `omega` holds every edge's weight (a class
-    /// with a row that is not the expert's); its first row.
+    /// with a row that is not the expert's, or a small graph); its first row.
     class_edges: Vec<usize>,
     class_full: Vec<bool>,
     first_row: Vec<usize>,
@@ -113,6 +113,10 @@ impl OpenFacts {
         }
     }
 }
+
+/// `assign_classes` ranks on [`exp_poly`] from this many open tasks (and more than twice as
+/// many as rows).
+const APPROX_FROM_COLS: usize = 64;
 
 /// A bound on the relative error of [`exp_poly`] on [-1, 0] (its remainder: below 4.3e-6).
 const APPROX_EXP_ERROR: f64 = 2e-5;
@@ -324,7 +328,9 @@ impl Workspace {
     /// `exp`: with `a` the approximate and `e` the exact weights and `a*` the `keep`-th
     /// largest `a`, the `keep`-th largest `e` is at least `a* / (1 + d)`, so every edge with
     /// `e >= e* / TIE_BAND` has `a >= a* (1 - d) / ((1 + d) TIE_BAND) >= a* (1 - 3d) /
-    /// TIE_BAND`, the candidates' test. The other classes (and small ones) get every weight.
+    /// TIE_BAND`, the candidates' test. The other classes, and every class of a small graph
+    /// (fewer than `APPROX_FROM_COLS` columns, or at most twice as many as rows), get every
+    /// weight.
     fn assign_classes(&mut self, env: &Env, expert: &impl Fn(usize) -> bool) {
         let keep = self.rows.len();
         self.classes.clear();
@@ -350,6 +356,12 @@ impl Workspace {
             }
         }
         let neg_inv_alpha = -1.0 / env.alpha;
+        // The ranking pays for itself only when most columns are dropped (measured: below
+        // these sizes its extra passes cost more than the `exp` calls it saves).
+        let cols = self.open.len();
+        if cols < APPROX_FROM_COLS || cols <= 2 * keep {
+            self.class_full.fill(true);
+        }
         if self.class_full.iter().any(|full| !full) {
             self.open_facts.fill(env, &self.open);
         }
@@ -370,7 +382,6 @@ impl Workspace {
             // of `expert_edge`, over the open tasks' facts in columns: a loop that vectorises.
             let (q, s, range) = (row.start, row.time, row.range);
             let speed = env.robot(row.robot).speed;
-            let cols = self.open.len();
             self.omega.resize(at + cols, 0.0);
             let mut outside = false;
             let facts = &self.open_facts;
