@@ -67,6 +67,55 @@ fn mrta_run_passes_the_zenoh_config_file_to_its_children() {
     assert!(String::from_utf8_lossy(&out.stderr).contains(&format!("--zenoh-config {broken}")));
 }
 
+/// `--robot-program`: the robots start from the given program, without the `robot-node`
+/// subcommand (here a script that records that it ran and starts `mrta robot-node`), and the
+/// run equals the local engine's; a program that is not there is refused before anything
+/// starts, and the flag is refused with the local engine.
+#[test]
+fn mrta_run_starts_the_robots_from_robot_program() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let marks = dir.path().join("marks");
+    std::fs::create_dir(&marks).expect("marks dir");
+    let script = dir.path().join("robot-node");
+    std::fs::write(
+        &script,
+        format!(
+            "#!/bin/sh\ntouch \"{}/$$\"\nexec \"{MRTA}\" robot-node \"$@\"\n",
+            marks.display()
+        ),
+    )
+    .expect("script");
+    let mut perms = std::fs::metadata(&script).expect("meta").permissions();
+    std::os::unix::fs::PermissionsExt::set_mode(&mut perms, 0o755);
+    std::fs::set_permissions(&script, perms).expect("chmod");
+    let program = script.to_str().expect("utf-8");
+    let args = bigcam_50x6("2");
+    let swarm = run_to_file(
+        dir.path(),
+        "swarm",
+        "robot-program",
+        &[&args[..], &["--robot-program", program]].concat(),
+    );
+    let local = run_to_file(dir.path(), "local", "robot-program", &args);
+    assert_same_log(
+        &read_result(&swarm).decisions,
+        &read_result(&local).decisions,
+        "with --robot-program",
+    );
+    let started = std::fs::read_dir(&marks).expect("marks").count();
+    assert_eq!(started, 6, "robots started from --robot-program");
+    let missing = dir.path().join("no-such-robot-node");
+    let missing = missing.to_str().expect("utf-8");
+    for engine in ["swarm", "local"] {
+        let mut refused = args.clone();
+        refused.extend(["--engine", engine, "--quiet", "--robot-program", missing]);
+        let out = wait_bounded(mrta_run(&refused), RUN_LIMIT, "refused --robot-program");
+        assert!(!out.status.success(), "{engine}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--robot-program"), "{engine}: {err}");
+    }
+}
+
 /// `cargo test --release -p mrta-launch --test swarm_config -- --ignored --nocapture measure`
 #[test]
 #[ignore = "a measurement, not a test: prints the swarm benchmark"]

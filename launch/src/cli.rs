@@ -333,6 +333,12 @@ pub struct RunArgs {
     /// failed, zenoh's link lease [default: 2].
     #[arg(long, value_name = "SECONDS")]
     pub lease: Option<f64>,
+    /// Swarm: start the robots from this robot-node binary of the same build (the workspace's
+    /// `robot-node`, `target/release/robot-node` after `cargo build --release`) instead of
+    /// `mrta robot-node`: a smaller program, so a smaller resident set per robot
+    /// [default: this program].
+    #[arg(long, value_name = "PATH")]
+    pub robot_program: Option<PathBuf>,
 }
 
 impl RunArgs {
@@ -366,6 +372,9 @@ pub struct BenchArgs {
     /// episode.
     #[arg(long)]
     pub peer: bool,
+    /// With `swarm`: the robots' program, as `mrta run --robot-program`.
+    #[arg(long, value_name = "PATH")]
+    pub robot_program: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

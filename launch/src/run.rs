@@ -175,10 +175,21 @@ pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
         .with_context(|| format!("--policy {}", args.policy))?;
     let zenoh = args.zenoh();
     if args.engine == Engine::Local
-        && (!zenoh.to_args().is_empty() || args.max_message_size.is_some())
+        && (!zenoh.to_args().is_empty()
+            || args.max_message_size.is_some()
+            || args.robot_program.is_some())
     {
         anyhow::bail!(
-            "--zenoh-config, --listen, --connect and --max-message-size apply to --engine swarm only"
+            "--zenoh-config, --listen, --connect, --max-message-size and --robot-program apply \
+             to --engine swarm only"
+        );
+    }
+    if let Some(p) = &args.robot_program {
+        anyhow::ensure!(
+            p.is_file(),
+            "--robot-program {}: no such file (build it with `cargo build --release`: \
+             target/release/robot-node)",
+            p.display()
         );
     }
     // The children read it; refuse a FIFO, a device or an oversized file here, before any starts.
@@ -196,6 +207,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
                 sampling,
                 zenoh,
                 max_message_size: args.max_message_size,
+                robot_program: args.robot_program.clone(),
                 ..Default::default()
             };
             let run = crate::swarm::run_swarm(&scenario, &args.policy, args.seed, &opts)?;

@@ -31,6 +31,9 @@ use tokio::task::JoinSet;
 pub struct SwarmOptions {
     /// The multi-call `mrta` binary to start the children from [default: this executable].
     pub program: Option<PathBuf>,
+    /// A robot-node binary of its own to start the robots from, without the `robot-node`
+    /// subcommand [default: `program robot-node`].
+    pub robot_program: Option<PathBuf>,
     /// Run id, the key prefix `mrta/<run_id>/` [default: unique per process and run].
     pub run_id: Option<String>,
     /// The world-sim's router endpoint [default: `tcp/127.0.0.1:<free port>`].
@@ -72,6 +75,7 @@ impl Default for SwarmOptions {
     fn default() -> Self {
         SwarmOptions {
             program: None,
+            robot_program: None,
             run_id: None,
             endpoint: None,
             timeout: 30.0,
@@ -307,8 +311,13 @@ impl Launch {
     /// A child: this program with `command` and `args`, its standard input held (the
     /// lifeline), killed when dropped, zenoh's threads set.
     fn child(&self, command: &str, args: Vec<String>) -> Command {
-        let mut cmd = Command::new(&self.program);
-        cmd.arg(command)
+        self.command(&self.program, Some(command), args)
+    }
+
+    /// [`Launch::child`] from `program`, with the subcommand if there is one.
+    fn command(&self, program: &Path, command: Option<&str>, args: Vec<String>) -> Command {
+        let mut cmd = Command::new(program);
+        cmd.args(command)
             .args(args)
             .stdin(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -338,10 +347,13 @@ impl Launch {
             },
             td_cache: Some(self.dir.join("td")),
         };
-        self.child("robot-node", args.to_args())
-            .stdout(Stdio::null())
+        let (mut cmd, program) = match &self.opts.robot_program {
+            Some(p) => (self.command(p, None, args.to_args()), p),
+            None => (self.child("robot-node", args.to_args()), &self.program),
+        };
+        cmd.stdout(Stdio::null())
             .spawn()
-            .with_context(|| format!("cannot start robot-node {k} ({})", self.program.display()))
+            .with_context(|| format!("cannot start robot-node {k} ({})", program.display()))
     }
 
     async fn run(self) -> anyhow::Result<Ran> {
