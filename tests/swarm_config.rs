@@ -106,13 +106,19 @@ fn mrta_run_starts_the_robots_from_robot_program() {
     assert_eq!(started, 6, "robots started from --robot-program");
     let missing = dir.path().join("no-such-robot-node");
     let missing = missing.to_str().expect("utf-8");
-    for engine in ["swarm", "local"] {
+    for (engine, file, says) in [
+        ("swarm", missing, "no such file"),
+        ("local", program, "apply to --engine swarm only"),
+    ] {
         let mut refused = args.clone();
-        refused.extend(["--engine", engine, "--quiet", "--robot-program", missing]);
+        refused.extend(["--engine", engine, "--quiet", "--robot-program", file]);
         let out = wait_bounded(mrta_run(&refused), RUN_LIMIT, "refused --robot-program");
         assert!(!out.status.success(), "{engine}");
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains("--robot-program"), "{engine}: {err}");
+        assert!(
+            err.contains("--robot-program") && err.contains(says),
+            "{engine}: {err}"
+        );
     }
 }
 

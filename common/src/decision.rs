@@ -397,6 +397,8 @@ impl Workspace {
                 // As `expert_edge`: no edge if late (NaN facts are not late) or l < 0.
                 let late = f > deadlines[c];
                 let edge = !late & (l >= 0.0);
+                // e <= 0 always: s >= 0, d >= 0 and speeds are validated > 0 (a test for
+                // e > 0 here too cost 3-6 % of the decision).
                 outside |= edge & (e < -1.0);
                 out[c] = if edge { l * exp_poly(e) } else { f64::NAN };
             }

@@ -104,20 +104,28 @@ fn release_freed_memory() {
 fn release_loader_code() {
     #[cfg(target_os = "linux")]
     {
+        use std::os::unix::fs::MetadataExt;
+        // The executable's file, by inode: a mapping is touched only if it maps that file
+        // (a nonzero inode, so never anonymous memory) with read and execute rights and no
+        // write, privately.
         let (Ok(exe), Ok(maps)) = (
-            std::fs::read_link("/proc/self/exe"),
+            std::fs::metadata("/proc/self/exe"),
             std::fs::read_to_string("/proc/self/maps"),
         ) else {
             return;
         };
         for line in maps.lines() {
-            let mut fields = line.split_whitespace();
-            let (Some(range), Some(perms)) = (fields.next(), fields.next()) else {
+            // range, perms, offset, device, inode, path.
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            let (Some(range), Some(&perms), Some(inode)) =
+                (fields.first(), fields.get(1), fields.get(4))
+            else {
                 continue;
             };
-            // offset, device, inode, then the path.
-            let path = fields.nth(3);
-            if perms != "r-xp" || path != exe.to_str() {
+            let Ok(inode) = inode.parse::<u64>() else {
+                continue;
+            };
+            if perms != "r-xp" || inode == 0 || inode != exe.ino() {
                 continue;
             }
             let Some((a, b)) = range.split_once('-') else {
@@ -127,8 +135,10 @@ fn release_loader_code() {
             else {
                 continue;
             };
-            // SAFETY: a private mapping of the executable's unmodified, read-only code: after
-            // MADV_DONTNEED its pages fault back in from the file with the same bytes.
+            // SAFETY: a private, read-only mapping of a file (the executable's code, never
+            // written: no relocation lands in code): after MADV_DONTNEED its pages fault back
+            // in from the file with the same bytes. (A debugger's breakpoints in those pages
+            // would be lost; robot-nodes do not run under one in a swarm run.)
             unsafe {
                 libc::madvise(a as *mut libc::c_void, b - a, libc::MADV_DONTNEED);
             }

@@ -179,7 +179,7 @@ impl Matcher {
     /// unplaced row takes its closest column (its dummy, at 0, if no column is closer) and
     /// lowers that column's potential until the row's second closest is as close, whose
     /// distance becomes the row's potential; the column's previous holder bids again. At most
-    /// `REDUCE_BIDS` bids per row.
+    /// `REDUCE_BIDS` bids per row on average (`rows * REDUCE_BIDS` in all).
     ///
     /// What it leaves is a state of the searches: every reduced cost of a placed row is
     /// `>= 0` (its second closest set its potential, and columns' potentials only go down),

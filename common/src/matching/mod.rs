@@ -40,7 +40,7 @@
 //! Below the tie-break level the guess knows nothing: alike rows differ by about 1e-9 of their
 //! weight, and sorting them out is a dense assignment problem of its own. From the guessed
 //! prices, `Matcher::reduce_rows` runs Jonker and Volgenant's augmenting row reduction (an
-//! auction without epsilon, at most `REDUCE_BIDS` bids per row): it places most rows, each
+//! auction without epsilon, `REDUCE_BIDS` bids per row in all): it places most rows, each
 //! at a column within its second best's distance, with potentials that are a valid state of the
 //! searches; the searches then place the rest. If a guessed price is left on a free column
 //! at the end, the solve runs again from the guess alone, then from zero.
@@ -545,7 +545,7 @@ fn assign_directly<A: Adjacency, const MULTI: bool>(
 /// weights proportional within this relative tolerance (robots in the same place and state,
 /// ready at different times, or told apart by the tie-break factor only).
 const ALIKE: f64 = 1e-6;
-/// `reduce_rows` makes at most this many bids per row.
+/// `reduce_rows` makes at most this many bids per row of the graph, in all.
 const REDUCE_BIDS: usize = 2;
 /// The price guess runs when `edges^2 >= GUESS_FROM * rows` (see `Matcher::solve`).
 const GUESS_FROM: f64 = 20_000.0;

@@ -8,7 +8,7 @@ use crate::writer::{size_dim, Dim, GraphBuilder, Meta};
 use tract_onnx::pb;
 
 /// The residual BiG-CAM's bound on the log factor: the expert's weight is scaled by at most
-/// e (and at least 1 / e).
+/// e (and at least 1 / e); the centred one's factor is within twice the bound.
 pub const RESIDUAL_BOUND: f32 = 1.0;
 
 /// The residual BiG-CAM's `log_factor_std` range, (lowest, highest).

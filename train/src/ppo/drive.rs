@@ -98,10 +98,16 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             c.arch,
             if kind == "residual" {
                 format!(
-                    "a bounded log-correction (at most {} in absolute value) of the expert \
+                    "a bounded log-correction (at most {} in absolute value{}) of the expert \
                      incentive on the {}x{} crop, the expert's weights on the rest of the \
                      bigraph, one matching over the whole; it starts as the expert",
-                    mrta_policy::arch::nets::RESIDUAL_BOUND,
+                    mrta_policy::arch::nets::RESIDUAL_BOUND
+                        * if c.arch == "bigcam-residual-centred" { 2.0 } else { 1.0 },
+                    if c.arch == "bigcam-residual-centred" {
+                        ", centred on each robot's open tasks"
+                    } else {
+                        ""
+                    },
                     c.tasks,
                     c.robots
                 )
