@@ -184,22 +184,6 @@ pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
              to --engine swarm only"
         );
     }
-    let robot_program = match &args.robot_program {
-        // Absolute, so that a bare name is this file and not one found on PATH.
-        Some(p) => Some(
-            std::fs::canonicalize(p)
-                .ok()
-                .filter(|p| p.is_file())
-                .with_context(|| {
-                    format!(
-                        "--robot-program {}: no such file (build it with `cargo build --release`: \
-                     target/release/robot-node)",
-                        p.display()
-                    )
-                })?,
-        ),
-        None => None,
-    };
     // The children read it; refuse a FIFO, a device or an oversized file here, before any starts.
     mrta_common::files::check_config(zenoh.zenoh_config.as_deref(), "--zenoh-config")?;
     let (result, mut times) = match args.engine {
@@ -215,7 +199,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
                 sampling,
                 zenoh,
                 max_message_size: args.max_message_size,
-                robot_program: robot_program.clone(),
+                robot_program: args.robot_program.clone(),
                 ..Default::default()
             };
             let run = crate::swarm::run_swarm(&scenario, &args.policy, args.seed, &opts)?;

@@ -196,6 +196,22 @@ pub fn run_swarm(
         Some(p) => p.clone(),
         None => std::env::current_exe().context("cannot find this executable")?,
     };
+    // Absolute, so that a bare name is this file and not one found on PATH.
+    let robot_program = match &opts.robot_program {
+        Some(p) => Some(
+            std::fs::canonicalize(p)
+                .ok()
+                .filter(|p| p.is_file())
+                .with_context(|| {
+                    format!(
+                        "--robot-program {}: no such file (build it with `cargo build --release`: \
+                     target/release/robot-node)",
+                        p.display()
+                    )
+                })?,
+        ),
+        None => None,
+    };
     let run_id = opts.run_id.clone().unwrap_or_else(default_run_id);
     check_run_id(&run_id)?;
     let endpoint = match &opts.endpoint {
@@ -225,7 +241,10 @@ pub fn run_swarm(
         policy: policy.to_string(),
         seed,
         robots: scenario.robots.count,
-        opts: opts.clone(),
+        opts: SwarmOptions {
+            robot_program,
+            ..opts.clone()
+        },
     };
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -86,16 +86,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     }
     // Not part of `all`: it starts hundreds of processes and takes minutes at the large sizes.
     if args.what == BenchWhat::Swarm {
-        let opts =
-            crate::swarm::SwarmOptions {
-                robot_program: match &args.robot_program {
-                    Some(p) => Some(std::fs::canonicalize(p).with_context(|| {
-                        format!("--robot-program {}: no such file", p.display())
-                    })?),
-                    None => None,
-                },
-                ..Default::default()
-            };
+        let opts = crate::swarm::SwarmOptions {
+            robot_program: args.robot_program.clone(),
+            ..Default::default()
+        };
         for preset in mrta_common::preset::Preset::ALL {
             let rows = swarm::bench(preset, &sizes, 0, 3, &args.policy, &opts)?;
             println!("{}", swarm::bench_table(&rows));

@@ -45,8 +45,8 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 path.display()
             );
             let c = Checkpoint::load(path)?;
-            let incentive =
-                matches!(c.config.arch()?, Arch::BigCam) || c.config.arch()?.is_residual();
+            let arch = c.config.arch()?;
+            let incentive = arch == Arch::BigCam || arch.is_residual();
             let ppo = PpoConfig {
                 episodes: args.episodes,
                 epsilon: args.epsilon,
@@ -89,6 +89,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
     let c = &run.config;
     let kind = run.net.kind.name();
     let p = &run.ppo;
+    let centred = c.arch == Arch::BigCamResidualCentred.name();
     let card = Card {
         name: format!("{}-ppo-{}-{}x{}", c.arch, c.preset, c.tasks, c.robots),
         description: format!(
@@ -101,9 +102,8 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                     "a bounded log-correction (at most {} in absolute value{}) of the expert \
                      incentive on the {}x{} crop, the expert's weights on the rest of the \
                      bigraph, one matching over the whole; it starts as the expert",
-                    mrta_policy::arch::nets::RESIDUAL_BOUND
-                        * if c.arch == "bigcam-residual-centred" { 2.0 } else { 1.0 },
-                    if c.arch == "bigcam-residual-centred" {
+                    mrta_policy::arch::nets::RESIDUAL_BOUND * if centred { 2.0 } else { 1.0 },
+                    if centred {
                         ", centred on each robot's open tasks"
                     } else {
                         ""
