@@ -816,3 +816,62 @@ fn exact_runs_in_small_cells_and_adds_the_optimality_gap() {
     );
     assert!(!none.exists(), "no output folder after a refusal");
 }
+
+#[test]
+fn the_lookahead_is_a_method_that_never_completes_less_than_the_expert() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("l");
+    let args = [
+        "eval",
+        "--cells",
+        "20x3,30x4",
+        "--samples",
+        "4",
+        "-q",
+        "--engine",
+        "local",
+        "--methods",
+        "expert,all=lookahead:0,lookahead",
+        "--out",
+        s(&out),
+    ];
+    ok(&mrta_bounded(&args));
+    let (header, rows) = read_csv(&out.join("results.csv"));
+    assert_eq!(header, COLUMNS);
+    assert_eq!(rows.len(), 2 * 4 * 3);
+    let mut gained = 0;
+    for scenario in rows.chunks(3) {
+        let done = |r: &Vec<String>| r[4].parse::<u64>().expect("tasks done");
+        let labels: Vec<&str> = scenario.iter().map(|r| r[2].as_str()).collect();
+        assert_eq!(labels, ["expert", "all", "lookahead"]);
+        // The same scenario (cell, scenario, tasks), and never fewer tasks than the expert.
+        assert!(scenario
+            .iter()
+            .all(|r| r[..2] == scenario[0][..2] && r[5] == scenario[0][5]));
+        assert!(done(&scenario[1]) >= done(&scenario[0]), "{scenario:?}");
+        assert!(done(&scenario[2]) >= done(&scenario[0]), "{scenario:?}");
+        gained += done(&scenario[1]) - done(&scenario[0]);
+    }
+    assert!(gained > 0, "the lookahead gained no task on 8 scenarios");
+    // A malformed candidate count is refused before anything is written.
+    let bad = dir.path().join("bad");
+    let refused = mrta_bounded(&[
+        "eval",
+        "--cells",
+        "20x3",
+        "--samples",
+        "1",
+        "-q",
+        "--methods",
+        "expert,lookahead:x",
+        "--out",
+        s(&bad),
+    ]);
+    assert!(!refused.status.success());
+    let err = text(&refused);
+    assert!(
+        err.contains("lookahead:x") && err.contains("lookahead:K"),
+        "{err}"
+    );
+    assert!(!bad.exists());
+}

@@ -13,6 +13,7 @@ pub mod files;
 pub mod geom;
 pub mod knowledge;
 pub mod local;
+pub mod lookahead;
 pub mod markup;
 pub mod matching;
 pub mod measure;

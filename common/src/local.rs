@@ -2,11 +2,12 @@
 //! SPEC, each robot seeing only its own knowledge. It is the reference the swarm must equal.
 
 use crate::channel;
+use crate::decision::Policy;
 use crate::env::Env;
 use crate::result::Decision;
 pub use crate::result::Episode;
 use crate::robot::RobotBrain;
-use crate::world::{Event, World};
+use crate::world::{Action, Event, World};
 
 /// Hooks for the imperative shell: the one place wall-clock time may enter is measuring how long
 /// decisions take, and progress display. Both default to nothing.
@@ -136,6 +137,36 @@ impl<'e> LocalEngine<'e> {
         observer.decision_started();
         let action = self.brains[r].decide(self.env, ev);
         observer.decision_finished();
+        self.apply(ev, action, observer);
+    }
+
+    /// Finishes event `ev` as [`LocalEngine::finish_event`] does, with `action` chosen outside
+    /// the robot's policy ([`RobotBrain::decide_as`]).
+    pub fn finish_event_as(&mut self, ev: &Event, action: Action, observer: &mut dyn Observer) {
+        self.brains[ev.robot as usize].decide_as(self.env, ev, action);
+        self.apply(ev, action, observer);
+    }
+
+    /// The engine as it is now, every robot deciding from here on by `policy(k)`; its
+    /// decision log starts empty.
+    pub fn fork(&self, policy: &mut dyn FnMut(u32) -> Box<dyn Policy>) -> LocalEngine<'e> {
+        LocalEngine {
+            env: self.env,
+            world: self.world.clone(),
+            brains: self
+                .brains
+                .iter()
+                .map(|b| b.fork(self.env, policy(b.id)))
+                .collect(),
+            decisions: Vec::new(),
+            in_range: self.in_range.clone(),
+            released: self.released,
+            failed: self.failed,
+        }
+    }
+
+    fn apply(&mut self, ev: &Event, action: Action, observer: &mut dyn Observer) {
+        let r = ev.robot as usize;
         self.world.apply(self.env, ev.robot, action);
         for &k in &self.in_range {
             let (me, peer) = pair_mut(&mut self.brains, r, k);

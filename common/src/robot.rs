@@ -113,6 +113,27 @@ impl RobotBrain {
         action
     }
 
+    /// Decides `action` at event `ev`, chosen outside the policy (the lookahead of
+    /// [`crate::lookahead`] tries each of the robot's actions this way): commits it as
+    /// [`RobotBrain::decide`] commits the policy's. The caller makes sure it is one the SPEC 4
+    /// rule could have given (a feasible task, or the rule's action for no task).
+    pub fn decide_as(&mut self, env: &Env, ev: &Event, action: Action) {
+        self.commit(env, ev, action);
+    }
+
+    /// This robot's state and knowledge with another policy and fresh scratch buffers: the
+    /// robot as it is now, deciding from here on by `policy`.
+    pub fn fork(&self, env: &Env, mut policy: Box<dyn Policy>) -> RobotBrain {
+        policy.prepare(env, &self.know);
+        RobotBrain {
+            id: self.id,
+            state: self.state,
+            know: self.know.clone(),
+            policy,
+            ws: Workspace::with_capacity(env.robots as usize, env.num_tasks()),
+        }
+    }
+
     fn commit(&mut self, env: &Env, ev: &Event, action: Action) {
         let t = ev.time;
         let payload = self.state.payload;

@@ -162,6 +162,26 @@ pub fn run_local_with(
     (result, progress.timer.seconds)
 }
 
+/// An episode of the one-step lookahead over the expert (`mrta eval --methods lookahead`; a
+/// centralised reference, `mrta_common::lookahead`), on the local engine, and its decision
+/// times (each decision's whole lookahead).
+pub fn run_lookahead(
+    scenario: &Scenario,
+    opts: &mrta_common::lookahead::Options,
+    seed: u64,
+) -> (RunResult, Vec<f64>, mrta_common::lookahead::Stats) {
+    let env = Env::new(scenario);
+    let mut progress = Progress::default();
+    let (episode, stats) =
+        mrta_common::lookahead::run(&env, opts, &mut progress, &mut |_, _, _| {});
+    let policies = vec![LOOKAHEAD.to_string(); env.robots as usize];
+    let produced_by = Provenance::new(Engine::Local.name(), policies, seed, scenario);
+    (episode.result(produced_by), progress.timer.seconds, stats)
+}
+
+/// The method name of the lookahead.
+pub const LOOKAHEAD: &str = "lookahead";
+
 /// `mrta run`: everything is checked before anything runs or is written.
 pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
     let scenario = scenario_for(args)?;

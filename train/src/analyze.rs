@@ -230,6 +230,7 @@ mod tests {
             edges: vec![0.6, 0.2, 0.0],
             edge_mask: vec![1.0, 1.0, 0.0],
             choice: 1,
+            expert_choice: 1,
         };
         // Scaled weights are the same distribution; the masked edge's value is ignored.
         let same = state_distance(&s, &[0.3, 0.1, 9.0], 3, 1).expect("a row");

@@ -75,7 +75,13 @@ pub struct TrainArgs {
     /// Continue the run of this checkpoint (its configuration is kept; --steps may extend it).
     #[arg(long)]
     pub resume: Option<PathBuf>,
-    /// Training scenarios (seeds 0..N): every expert decision of each is a sample.
+    /// Imitation: who labels the samples: `expert`, or `lookahead[:K]`, the one-step lookahead
+    /// over the expert (K candidate tasks per decision, default 8, 0 all; it completes more
+    /// tasks than the expert; about 0.1 s per 50x6 episode, 1.4 s per 100x12). A new run only
+    /// (--resume keeps its own). [default: expert]
+    #[arg(long)]
+    pub teacher: Option<crate::data::Teacher>,
+    /// Training scenarios (seeds 0..N): every decision the teacher makes in each is a sample.
     #[arg(long, default_value_t = 200)]
     pub scenarios: usize,
     /// Validation scenarios for the curve (seeds from 500000).

@@ -9,12 +9,15 @@ use candle_core::{Device, Tensor};
 use mrta_common::decision::{expert_edge, Expert, Policy, View, Workspace};
 use mrta_common::env::Env;
 use mrta_common::local;
+use mrta_common::lookahead::{self, Options};
 use mrta_common::preset::Preset;
 use mrta_common::robot::RobotBrain;
 use mrta_common::scenario::Scenario;
+use mrta_common::world::Action;
 use mrta_policy::contract::{Contract, Input, Kind, Size, TaskGraph};
 use mrta_policy::features::{Features, DROPPED};
 use mrta_policy::td::TdShared;
+use serde::{Deserialize, Serialize};
 
 /// One decision: the inputs (in [`Input::ALL`] order, batch 1, flattened) and the targets.
 #[derive(Clone, Debug)]
@@ -25,8 +28,11 @@ pub struct Sample {
     pub edges: Vec<f32>,
     /// 1 where the edge exists.
     pub edge_mask: Vec<f32>,
-    /// The expert's choice as a `scores` entry: 0 the depot, 1 + model task row.
+    /// The teacher's choice as a `scores` entry: 0 no task (the depot), 1 + model task row.
     pub choice: u32,
+    /// The expert's own choice in the same state, the same way (= `choice` when the expert
+    /// is the teacher).
+    pub expert_choice: u32,
 }
 
 /// A policy that decides exactly as the expert and records each decision's sample.
@@ -84,51 +90,174 @@ impl Policy for Recorder {
         if !ws.own_decision(view) {
             return Expert.choose(view, ws);
         }
-        let f = &mut self.features;
-        f.select(&self.contract, view, ws);
-        let inputs: Vec<Vec<f32>> = Input::ALL
-            .iter()
-            .map(|&input| {
-                let mut v = vec![0.0; f.len(input)];
-                f.fill(input, view, ws, &mut v);
-                v
-            })
-            .collect();
-        let (t, r) = (f.t, f.r);
-        let mut edges = vec![0.0; r * t];
-        let mut edge_mask = vec![0.0; r * t];
-        for (a, &ri) in f.robot_rows.iter().enumerate() {
-            for (b, &c) in f.task_cols.iter().enumerate() {
-                if let Some(w) = expert_edge(view.env, &ws.rows[ri], ws.open[c]) {
-                    edges[a * t + b] = (w / view.env.max_range) as f32;
-                    edge_mask[a * t + b] = 1.0;
-                }
-            }
-        }
-        let col_of: Vec<(u32, usize)> = ws.open.iter().copied().zip(0..).collect();
-        let col_slot = f.col_slot.clone();
         let choice = Expert.choose(view, ws);
-        let entry = match choice {
-            None => Some(0),
-            Some(task) => col_of
-                .iter()
-                .find(|&&(i, _)| i == task)
-                .map(|&(_, c)| col_slot[c])
-                .filter(|&s| s != DROPPED)
-                .map(|s| s as u32 + 1),
-        };
-        if let Some(choice) = entry {
+        let contract = &self.contract;
+        if let Some(sample) = sample_of(&mut self.features, contract, view, ws, choice, choice) {
             if let Ok(mut sink) = self.sink.lock() {
-                sink.push(Sample {
-                    inputs,
-                    edges,
-                    edge_mask,
-                    choice,
-                });
+                sink.push(sample);
             }
         }
         choice
     }
+}
+
+/// The sample of the deciding robot's decision `choice` (a task id, `None` for no task; the
+/// expert's own `expert_choice`) from `ws`, its workspace with the rows built: the inputs the
+/// policy would get, the expert incentive on the edges it sees. `None` when either chosen task
+/// is outside the crop.
+pub fn sample_of(
+    f: &mut Features,
+    contract: &Contract,
+    view: &View<'_>,
+    ws: &Workspace,
+    choice: Option<u32>,
+    expert_choice: Option<u32>,
+) -> Option<Sample> {
+    f.select(contract, view, ws);
+    let inputs: Vec<Vec<f32>> = Input::ALL
+        .iter()
+        .map(|&input| {
+            let mut v = vec![0.0; f.len(input)];
+            f.fill(input, view, ws, &mut v);
+            v
+        })
+        .collect();
+    let (t, r) = (f.t, f.r);
+    let mut edges = vec![0.0; r * t];
+    let mut edge_mask = vec![0.0; r * t];
+    for (a, &ri) in f.robot_rows.iter().enumerate() {
+        for (b, &c) in f.task_cols.iter().enumerate() {
+            if let Some(w) = expert_edge(view.env, &ws.rows[ri], ws.open[c]) {
+                edges[a * t + b] = (w / view.env.max_range) as f32;
+                edge_mask[a * t + b] = 1.0;
+            }
+        }
+    }
+    let entry = |choice: Option<u32>| match choice {
+        None => Some(0),
+        Some(task) => {
+            let c = ws.open.iter().position(|&i| i == task)?;
+            let slot = f.col_slot[c];
+            (slot != DROPPED).then_some(slot as u32 + 1)
+        }
+    };
+    Some(Sample {
+        choice: entry(choice)?,
+        expert_choice: entry(expert_choice)?,
+        inputs,
+        edges,
+        edge_mask,
+    })
+}
+
+/// Who labels the imitation samples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Teacher {
+    /// BiG-MRTA's own choices, on its own episodes.
+    Expert,
+    /// The one-step lookahead over the expert (`mrta_common::lookahead`, `candidates` tasks
+    /// tried per decision, 0 all), on its own episodes: a teacher that completes more tasks
+    /// than the expert.
+    Lookahead { candidates: u32 },
+}
+
+impl std::fmt::Display for Teacher {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Teacher::Expert => write!(f, "expert"),
+            Teacher::Lookahead { candidates } => write!(f, "lookahead:{candidates}"),
+        }
+    }
+}
+
+impl std::str::FromStr for Teacher {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || {
+            format!(
+                "unknown teacher {s:?}; expected `expert`, `lookahead` (8 candidate tasks per \
+                 decision) or `lookahead:K` (K, 0 for all)"
+            )
+        };
+        match s {
+            "expert" => Ok(Teacher::Expert),
+            "lookahead" => Ok(Teacher::Lookahead {
+                candidates: Options::default().candidates as u32,
+            }),
+            _ => {
+                let k = s.strip_prefix("lookahead:").ok_or_else(bad)?;
+                Ok(Teacher::Lookahead {
+                    candidates: k.parse().map_err(|_| bad())?,
+                })
+            }
+        }
+    }
+}
+
+/// Every decision `teacher` makes on each scenario, as samples labelled with its choice, in
+/// scenario order (scenarios labelled on up to `threads` threads; the result does not depend
+/// on how many).
+pub fn samples(
+    teacher: Teacher,
+    scenarios: &[Scenario],
+    tasks: usize,
+    robots: usize,
+    task_graph: TaskGraph,
+    threads: usize,
+) -> Vec<Sample> {
+    let candidates = match teacher {
+        Teacher::Expert => return expert_samples(scenarios, tasks, robots, task_graph),
+        Teacher::Lookahead { candidates } => candidates as usize,
+    };
+    let one = |scenario: &Scenario| -> Vec<Sample> {
+        let contract = fixed_contract(Kind::Incentive, tasks, robots, task_graph);
+        let mut features = Features::with_capacity(robots, tasks);
+        features.share_td(Arc::new(TdShared::default()));
+        let env = Env::new(scenario);
+        let mut out = Vec::new();
+        let opts = Options { candidates };
+        lookahead::run(&env, &opts, &mut local::Quiet, &mut |engine, ev, step| {
+            let brain = &engine.brains[ev.robot as usize];
+            let ws = brain.workspace();
+            if ws.feasible.is_empty() || !ws.own_row || step.tried.len() < 2 {
+                return;
+            }
+            let view = View {
+                env: &env,
+                me: brain.id,
+                t: ev.time,
+                know: &brain.know,
+                own: &brain.state,
+            };
+            let task = |a: Action| match a {
+                Action::Task(i) => Some(i),
+                _ => None,
+            };
+            let (chosen, expert) = (task(step.chosen), task(step.expert));
+            out.extend(sample_of(
+                &mut features,
+                &contract,
+                &view,
+                ws,
+                chosen,
+                expert,
+            ));
+        });
+        out
+    };
+    let threads = threads.clamp(1, scenarios.len().max(1));
+    let per = scenarios.len().div_ceil(threads);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = scenarios
+            .chunks(per.max(1))
+            .map(|chunk| scope.spawn(move || chunk.iter().flat_map(one).collect::<Vec<_>>()))
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("a labelling thread panicked"))
+            .collect()
+    })
 }
 
 /// The scenarios of a data set: `count` of `preset` at `tasks` x `robots`, seeds from `first`.
@@ -185,6 +314,12 @@ pub struct Batch {
     pub edge_mask: Tensor,
     /// [B, 1] (u32)
     pub choice: Tensor,
+    /// Residual, where the teacher's choice is not the expert's: 1 at the deciding robot's
+    /// (row 0's) task slot the teacher chose, [B, T]; and at the expert's, `lower`.
+    pub raise: Tensor,
+    pub lower: Tensor,
+    /// 1 where the teacher's choice is not the expert's, [B].
+    pub differs: Tensor,
 }
 
 /// Stacks samples of fixed sizes `t` x `r` into a batch.
@@ -214,7 +349,24 @@ pub fn batch(samples: &[&Sample], t: usize, r: usize) -> candle_core::Result<Bat
         let data: Vec<f32> = samples.iter().flat_map(|s| f(s).iter().copied()).collect();
         Tensor::from_vec(data, (b, r, t), dev)
     };
+    let (mut raise, mut lower) = (vec![0f32; b * t], vec![0f32; b * t]);
+    let mut differs = vec![0f32; b];
+    for (k, s) in samples.iter().enumerate() {
+        if s.choice == s.expert_choice {
+            continue;
+        }
+        differs[k] = 1.0;
+        if s.choice > 0 {
+            raise[k * t + s.choice as usize - 1] = 1.0;
+        }
+        if s.expert_choice > 0 {
+            lower[k * t + s.expert_choice as usize - 1] = 1.0;
+        }
+    }
     Ok(Batch {
+        raise: Tensor::from_vec(raise, (b, t), dev)?,
+        lower: Tensor::from_vec(lower, (b, t), dev)?,
+        differs: Tensor::from_vec(differs, b, dev)?,
         inputs,
         edges: cat(|s| &s.edges)?,
         edge_mask: cat(|s| &s.edge_mask)?,

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::adam::Adam;
 use crate::backend::Net;
 use crate::cli::{PolicyKind, TrainArgs};
-use crate::data::{self, batch, Sample};
+use crate::data::{self, batch, Sample, Teacher};
 use crate::eval::{HELD_OUT_SEED, VALIDATION_SEED};
 use crate::output::{self, sibling, write_policy, Card, Report};
 use crate::plot::Series;
@@ -122,11 +122,26 @@ pub struct Checkpoint {
     pub weights: Vec<Vec<f32>>,
     pub adam: Adam,
     pub curve: Vec<CurvePoint>,
+    /// Who labelled the samples (version 3).
+    pub teacher: Teacher,
 }
 
-/// Version 2: the hyperparameters have `mlp_width` (version 1 files are refused by name: the
+/// A version 2 checkpoint: a version 3 one without `teacher` (its samples were the expert's).
+#[derive(Serialize, Deserialize)]
+pub(crate) struct CheckpointV2 {
+    pub(crate) _format: String,
+    pub(crate) config: TrainConfig,
+    pub(crate) step: u64,
+    pub(crate) weights: Vec<Vec<f32>>,
+    pub(crate) adam: Adam,
+    pub(crate) curve: Vec<CurvePoint>,
+}
+
+/// Version 3: the checkpoint names its teacher; version 2 files (the hyperparameters have
+/// `mlp_width`) are read as taught by the expert; version 1 files are refused by name (the
 /// binary layout has no room for new fields).
-pub const CHECKPOINT_FORMAT: &str = "mrta-train-checkpoint-2";
+pub const CHECKPOINT_FORMAT: &str = "mrta-train-checkpoint-3";
+const CHECKPOINT_FORMAT_V2: &str = "mrta-train-checkpoint-2";
 
 /// Refuses, by name, a checkpoint of another version of the `current` format (its family:
 /// `current` without the version number). The format string is a checkpoint's first field,
@@ -152,6 +167,26 @@ impl Checkpoint {
             mrta_common::files::POLICY_FILE_MAX,
             "checkpoint",
         )?;
+        if let Ok((CHECKPOINT_FORMAT_V2, _)) = postcard::take_from_bytes::<String>(&bytes)
+            .as_ref()
+            .map(|(f, r)| (f.as_str(), r))
+        {
+            let c: CheckpointV2 = postcard::from_bytes(&bytes).map_err(|e| {
+                anyhow::anyhow!(
+                    "checkpoint {}: not a {CHECKPOINT_FORMAT_V2} file ({e})",
+                    path.display()
+                )
+            })?;
+            return Ok(Checkpoint {
+                format: CHECKPOINT_FORMAT.to_string(),
+                config: c.config,
+                step: c.step,
+                weights: c.weights,
+                adam: c.adam,
+                curve: c.curve,
+                teacher: Teacher::Expert,
+            });
+        }
         refuse_other_version(&bytes, path, CHECKPOINT_FORMAT)?;
         let c: Checkpoint = postcard::from_bytes(&bytes).map_err(|e| {
             anyhow::anyhow!(
@@ -177,6 +212,7 @@ impl Checkpoint {
 /// An imitation run in progress.
 pub struct Trainer {
     pub config: TrainConfig,
+    pub teacher: Teacher,
     pub net: Net,
     pub adam: Adam,
     pub step: u64,
@@ -208,6 +244,10 @@ fn pick(seed: u64, step: u64, j: u64, n: usize) -> usize {
     (z % n as u64) as usize
 }
 
+/// The margin by which a residual taught by the lookahead learns to favour the teacher's
+/// task over the expert's in the deciding robot's log factors.
+const RESIDUAL_MARGIN: f64 = 1.0;
+
 /// The imitation loss of a batch, and the agreement measure of [`CurvePoint`].
 fn loss(net: &mut Net, b: &data::Batch) -> anyhow::Result<(Tensor, f64)> {
     let out = net.forward(&b.inputs)?;
@@ -232,14 +272,30 @@ fn loss(net: &mut Net, b: &data::Batch) -> anyhow::Result<(Tensor, f64)> {
         }
         Kind::Residual => {
             // The expert is a log factor of 0 on every edge: the untrained residual network
-            // already is the expert, so this loss starts (and stays) at 0; PPO trains it.
+            // already is the expert, so with the expert as the teacher this loss starts (and
+            // stays) at 0; PPO trains it. With another teacher, where its choice is not the
+            // expert's, the deciding robot's row (row 0) is pushed to favour the teacher's
+            // task over the expert's by a margin: softplus(margin - (lf[teacher] -
+            // lf[expert])), a missing side (no task) counting 0; mean over the batch.
             let mask = &b.edge_mask;
             let n = mask.sum_all()?.maximum(1.0)?;
             let lf = out
                 .get("log_factor")
                 .ok_or_else(|| anyhow::anyhow!("no log_factor"))?;
             let el = (lf.sqr()? * mask)?.sum_all()?.broadcast_div(&n)?;
-            Ok((el, within_10_percent(lf, mask, &n)?))
+            let own = lf.narrow(1, 0, 1)?.squeeze(1)?; // [B, T]
+            let gap = ((&own * &b.raise)?.sum(1)? - (&own * &b.lower)?.sum(1)?)?; // [B]
+            let soft = ((gap.neg()? + RESIDUAL_MARGIN)?.exp()? + 1.0)?.log()?;
+            let batch = b.differs.dims1()?.max(1) as f64;
+            let dev = ((soft * &b.differs)?.sum_all()? / batch)?;
+            let differing = f64::from(b.differs.sum_all()?.to_scalar::<f32>()?);
+            let agreement = if differing > 0.0 {
+                let right = gap.gt(0.0)?.to_dtype(candle_core::DType::F32)?;
+                f64::from((right * &b.differs)?.sum_all()?.to_scalar::<f32>()?) / differing
+            } else {
+                within_10_percent(lf, mask, &n)?
+            };
+            Ok(((el + dev)?, agreement))
         }
         Kind::Direct => {
             let scores = out
@@ -264,12 +320,12 @@ fn chunks(samples: &[Sample], size: usize) -> impl Iterator<Item = Vec<&Sample>>
 }
 
 impl Trainer {
-    /// A new run: records the expert's samples and draws the initial weights.
-    pub fn new(config: TrainConfig) -> anyhow::Result<Trainer> {
+    /// A new run: records the teacher's samples and draws the initial weights.
+    pub fn new(config: TrainConfig, teacher: Teacher) -> anyhow::Result<Trainer> {
         let spec = config.spec()?;
         let net = Net::new(spec)?;
         let adam = Adam::new(config.lr, &net.params);
-        Trainer::with_state(config, net, adam, 0, Vec::new())
+        Trainer::with_state(config, teacher, net, adam, 0, Vec::new())
     }
 
     /// A run continued from its checkpoint.
@@ -282,11 +338,12 @@ impl Trainer {
             c.adam.m.len(),
             net.params.len()
         );
-        Trainer::with_state(c.config, net, c.adam, c.step, c.curve)
+        Trainer::with_state(c.config, c.teacher, net, c.adam, c.step, c.curve)
     }
 
     fn with_state(
         config: TrainConfig,
+        teacher: Teacher,
         net: Net,
         adam: Adam,
         step: u64,
@@ -305,26 +362,32 @@ impl Trainer {
         let preset = config.preset()?;
         let (t, r) = (config.tasks, config.robots);
         let graph = config.task_graph()?;
-        let train = data::expert_samples(
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let train = data::samples(
+            teacher,
             &data::scenarios(preset, t, r, 0, config.scenarios),
             t,
             r as usize,
             graph,
+            threads,
         );
-        let validation = data::expert_samples(
+        let validation = data::samples(
+            teacher,
             &data::scenarios(preset, t, r, VALIDATION_SEED, config.validation),
             t,
             r as usize,
             graph,
+            threads,
         );
         anyhow::ensure!(
             !train.is_empty(),
-            "the expert made no recordable decision on {} training scenarios",
+            "the {teacher} made no recordable decision on {} training scenarios",
             config.scenarios
         );
         let seconds_before = curve.last().map_or(0.0, |p| p.seconds);
         Ok(Trainer {
             config,
+            teacher,
             net,
             adam,
             step,
@@ -342,6 +405,13 @@ impl Trainer {
     }
     pub fn validation_samples(&self) -> usize {
         self.validation.len()
+    }
+    /// Training samples where the teacher's choice is not the expert's.
+    pub fn differing_samples(&self) -> usize {
+        self.train
+            .iter()
+            .filter(|s| s.choice != s.expert_choice)
+            .count()
     }
 
     /// One optimiser step; returns the batch loss.
@@ -428,6 +498,7 @@ impl Trainer {
             weights: self.net.weights()?,
             adam: self.adam.clone(),
             curve: self.curve.clone(),
+            teacher: self.teacher,
         })
     }
 }
@@ -529,6 +600,14 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 c.step,
                 c.config.label()
             );
+            if let Some(t) = args.teacher.filter(|&t| t != c.teacher) {
+                anyhow::bail!(
+                    "--teacher {t}: checkpoint {} was taught by {} (a resumed run keeps its \
+                     teacher)",
+                    path.display(),
+                    c.teacher
+                );
+            }
             Trainer::resume(c)?
         }
         None => {
@@ -552,13 +631,16 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 config.arch,
                 kind
             );
-            Trainer::new(config)?
+            Trainer::new(config, args.teacher.unwrap_or(Teacher::Expert))?
         }
     };
     eprintln!(
-        "{} training samples, {} validation samples (expert episodes); {} parameters",
+        "{} training samples ({} where the teacher's choice is not the expert's), {} \
+         validation samples ({} episodes); {} parameters",
         trainer.train_samples(),
+        trainer.differing_samples(),
         trainer.validation_samples(),
+        trainer.teacher,
         trainer.net.parameter_count()
     );
     let first = trainer.step;

@@ -226,6 +226,7 @@ fn untrained_export_equals_the_writers_file() {
 }
 
 pub(crate) mod training {
+    use crate::data::Teacher;
     use crate::imitate::{Checkpoint, TrainConfig, Trainer};
     use mrta_policy::arch::Hyper;
 
@@ -254,7 +255,7 @@ pub(crate) mod training {
     #[test]
     fn a_short_run_lowers_the_imitation_loss_and_exports_a_usable_policy() {
         for arch in ["bigcam", "capam"] {
-            let mut t = Trainer::new(config(arch)).expect("trainer");
+            let mut t = Trainer::new(config(arch), Teacher::Expert).expect("trainer");
             let (before, _) = t.training_loss().expect("loss");
             for _ in 0..60 {
                 t.step().expect("step");
@@ -279,11 +280,11 @@ pub(crate) mod training {
 
     #[test]
     fn resume_continues_the_same_run() {
-        let mut straight = Trainer::new(config("capam")).expect("trainer");
+        let mut straight = Trainer::new(config("capam"), Teacher::Expert).expect("trainer");
         for _ in 0..12 {
             straight.step().expect("step");
         }
-        let mut first = Trainer::new(config("capam")).expect("trainer");
+        let mut first = Trainer::new(config("capam"), Teacher::Expert).expect("trainer");
         for _ in 0..5 {
             first.step().expect("step");
         }
@@ -313,6 +314,89 @@ pub(crate) mod training {
     }
 
     #[test]
+    fn a_run_taught_by_the_lookahead_resumes_with_its_teacher_and_a_version_2_file_is_read() {
+        let teacher = Teacher::Lookahead { candidates: 4 };
+        let mut t = Trainer::new(config("capam"), teacher).expect("trainer");
+        t.step().expect("step");
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("run.ckpt");
+        let c = t.checkpoint().expect("checkpoint");
+        c.save(&path).expect("save");
+        let back = Checkpoint::load(&path).expect("load");
+        assert_eq!(back.teacher, teacher);
+        let resumed = Trainer::resume(back).expect("resume");
+        assert_eq!(resumed.teacher, teacher);
+        assert_eq!(resumed.train_samples(), t.train_samples());
+        // A version 2 file (no teacher) is the same run, taught by the expert.
+        let v2 = crate::imitate::CheckpointV2 {
+            _format: "mrta-train-checkpoint-2".into(),
+            config: c.config.clone(),
+            step: c.step,
+            weights: c.weights.clone(),
+            adam: c.adam.clone(),
+            curve: c.curve.clone(),
+        };
+        let old = dir.path().join("v2.ckpt");
+        std::fs::write(&old, postcard::to_stdvec(&v2).expect("encode")).expect("write");
+        let read = Checkpoint::load(&old).expect("a version 2 checkpoint is read");
+        assert_eq!(read.teacher, Teacher::Expert);
+        assert_eq!((read.step, &read.weights), (c.step, &c.weights));
+    }
+
+    #[test]
+    fn the_lookahead_teacher_labels_its_own_feasible_choices_whatever_the_threads() {
+        use mrta_common::preset::Preset;
+        use mrta_policy::contract::TaskGraph;
+        let scenarios = crate::data::scenarios(Preset::Bigcam, 20, 3, 5, 4);
+        let teacher = Teacher::Lookahead { candidates: 0 };
+        let one = crate::data::samples(teacher, &scenarios, 20, 3, TaskGraph::Feature, 1);
+        let two = crate::data::samples(teacher, &scenarios, 20, 3, TaskGraph::Feature, 2);
+        assert!(!one.is_empty());
+        assert_eq!(one.len(), two.len());
+        let mask_at = mrta_policy::contract::Input::ALL
+            .iter()
+            .position(|&i| i == mrta_policy::contract::Input::ActionMask)
+            .expect("the action mask is an input");
+        for (a, b) in one.iter().zip(&two) {
+            assert_eq!((&a.inputs, a.choice), (&b.inputs, b.choice));
+            // A task label is one the robot may take.
+            if a.choice > 0 {
+                assert_eq!(a.inputs[mask_at][a.choice as usize], 1.0, "{}", a.choice);
+            }
+        }
+        // Its episodes are not the expert's: other states or other labels.
+        let expert =
+            crate::data::samples(Teacher::Expert, &scenarios, 20, 3, TaskGraph::Feature, 1);
+        let same = expert.len() == one.len()
+            && expert
+                .iter()
+                .zip(&one)
+                .all(|(e, l)| e.inputs == l.inputs && e.choice == l.choice);
+        assert!(!same, "the lookahead taught exactly what the expert does");
+    }
+
+    #[test]
+    fn a_residual_taught_by_the_lookahead_learns_to_favour_the_teachers_choices() {
+        for arch in ["bigcam-residual", "bigcam-residual-centred"] {
+            let teacher = Teacher::Lookahead { candidates: 0 };
+            let mut t = Trainer::new(config(arch), teacher).expect("trainer");
+            assert!(
+                t.differing_samples() > 0,
+                "the teacher never left the expert"
+            );
+            let (before, agree_before) = t.training_loss().expect("loss");
+            // Untrained, every log factor is 0: no choice of the teacher's is favoured yet.
+            assert_eq!(agree_before, 0.0, "{arch}");
+            for _ in 0..200 {
+                t.step().expect("step");
+            }
+            let (after, agree_after) = t.training_loss().expect("loss");
+            assert!(after < 0.95 * before, "{arch}: loss {before} -> {after}");
+            assert!(agree_after > 0.5, "{arch}: agreement {agree_after}");
+        }
+    }
+
+    #[test]
     fn a_damaged_checkpoint_is_refused_with_its_path() {
         let dir = tempfile::tempdir().expect("dir");
         let path = dir.path().join("bad.ckpt");
@@ -321,7 +405,7 @@ pub(crate) mod training {
             .expect_err("garbage must be refused")
             .to_string();
         assert!(
-            e.contains("bad.ckpt") && e.contains("mrta-train-checkpoint-2"),
+            e.contains("bad.ckpt") && e.contains("mrta-train-checkpoint-3"),
             "{e}"
         );
     }
@@ -338,7 +422,7 @@ pub(crate) mod training {
         assert!(
             e.contains("old.ckpt")
                 && e.contains("\"mrta-train-checkpoint-1\"")
-                && e.contains("this build reads \"mrta-train-checkpoint-2\""),
+                && e.contains("this build reads \"mrta-train-checkpoint-3\""),
             "{e}"
         );
     }

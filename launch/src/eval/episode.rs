@@ -23,6 +23,8 @@ enum Kind {
     Policy(PolicySpec),
     /// The offline optimum of `mrta solve` (mrta-exact), under a time limit per scenario.
     Exact,
+    /// The one-step lookahead over the expert (centralised; local engine whatever `--engine`).
+    Lookahead(mrta_common::lookahead::Options),
 }
 
 /// A method, loaded and checked: its `--policy` value and what it parsed to.
@@ -41,6 +43,8 @@ impl Method {
     pub fn load(label: &str, policy: &str) -> anyhow::Result<Method> {
         let kind = if policy == EXACT {
             Kind::Exact
+        } else if let Some(opts) = parse_lookahead(policy)? {
+            Kind::Lookahead(opts)
         } else {
             Kind::Policy(PolicySpec::parse(policy, Sampling::default())?)
         };
@@ -60,9 +64,27 @@ impl Method {
     pub fn check_robots(&self, robots: u32) -> anyhow::Result<()> {
         match &self.kind {
             Kind::Policy(spec) => Ok(spec.check_robots(robots)?),
-            Kind::Exact => Ok(()),
+            Kind::Exact | Kind::Lookahead(_) => Ok(()),
         }
     }
+}
+
+/// `lookahead` (8 candidate tasks per decision) or `lookahead:K` (K; 0 = every feasible task).
+fn parse_lookahead(policy: &str) -> anyhow::Result<Option<mrta_common::lookahead::Options>> {
+    let Some(rest) = policy.strip_prefix(crate::run::LOOKAHEAD) else {
+        return Ok(None);
+    };
+    let mut opts = mrta_common::lookahead::Options::default();
+    if !rest.is_empty() {
+        let k = rest.strip_prefix(':').and_then(|k| k.parse().ok());
+        opts.candidates = k.ok_or_else(|| {
+            anyhow::anyhow!(
+                "{policy:?}: expected `lookahead` or `lookahead:K` (K candidate tasks per \
+                 decision, 0 for all)"
+            )
+        })?;
+    }
+    Ok(Some(opts))
 }
 
 /// What one finished episode measured.
@@ -114,6 +136,29 @@ pub fn run_episode(
                 ));
             }
             return run_exact(scenario, seed, exact_time_limit);
+        }
+        Kind::Lookahead(opts) => {
+            if drill {
+                return Err(Failure::Error(
+                    "failure drill (--drill-fail): this episode was made to fail".into(),
+                ));
+            }
+            let (result, mut times, _) = crate::run::run_lookahead(scenario, opts, seed);
+            let total = result.tasks_total as u64;
+            return Ok(Measured {
+                completion_rate: if total == 0 {
+                    0.0
+                } else {
+                    result.tasks_done as f64 / total as f64
+                },
+                tasks_done: result.tasks_done as u64,
+                tasks_total: total,
+                decisions: result.decisions.len() as u64,
+                decide_s_total: times.iter().sum(),
+                decide_s_median: median(&mut times),
+                episode_s: started.elapsed().as_secs_f64(),
+                bound: None,
+            });
         }
     };
     let (done, total, decisions, mut times) = match engine {

@@ -85,6 +85,9 @@ pub struct EvalArgs {
     /// policy's name (the file stem for files). Tests compare every pair. `exact` is the
     /// offline optimum of `mrta solve` (see --exact-time-limit): it runs in the cells of at
     /// most 25 tasks only, and adds the optimality gap of every method to the report.
+    /// `lookahead[:K]` is the one-step lookahead over the expert (centralised, on the local
+    /// engine whatever --engine: each decision forks the whole system per candidate action,
+    /// K candidate tasks, default 8, 0 all, and runs the expert to the end; docs/training.md).
     #[arg(long, default_value = "expert,feas-rnd")]
     pub methods: String,
     /// Time limit of method `exact` per scenario, seconds (one thread per solve; --jobs

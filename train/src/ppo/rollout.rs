@@ -145,6 +145,7 @@ pub(crate) fn one(
         edges: vec![0.0; r * t],
         edge_mask: vec![0.0; r * t],
         choice: 0,
+        expert_choice: 0,
     };
     Ok(batch(&[&s], t, r)?.inputs)
 }
@@ -187,6 +188,7 @@ impl Actor {
                 edges: vec![0.0; r * t],
                 edge_mask: vec![0.0; r * t],
                 choice: best as u32,
+                expert_choice: best as u32,
             },
             explored: true,
             old_logp,
@@ -286,6 +288,7 @@ impl Actor {
                 edges,
                 edge_mask: mask,
                 choice: 0,
+                expert_choice: 0,
             },
             explored: explore,
             old_logp,

@@ -21,6 +21,7 @@ fn init(arch: &str) -> Checkpoint {
         adam: Adam::new(1e-3, &net.params),
         curve: Vec::new(),
         config,
+        teacher: crate::data::Teacher::Expert,
     }
 }
 
@@ -148,6 +149,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
         steps: 0,
         out: out.clone(),
         resume: None,
+        teacher: None,
         scenarios: 1,
         validation: 0,
         eval: 1,

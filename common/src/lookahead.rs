@@ -1,0 +1,237 @@
+//! The one-step lookahead over the expert (ours, not the papers'): a centralised reference for
+//! `mrta eval` and a teacher for training.
+//!
+//! At each decision the deciding robot tries each candidate action: the whole system (the
+//! world and every robot's state and knowledge) is forked, the robot takes the action, every
+//! robot decides by the expert from there on, and the fork runs to the end of the episode. The
+//! robot takes the action whose continuation completes the most tasks; a tie keeps the
+//! expert's own action. It is the rollout algorithm of dynamic programming with BiG-MRTA as
+//! the base policy: the episode is deterministic and the expert's own action is always tried,
+//! so the continuation of the action taken is a trajectory the next decision tries again (its
+//! expert action), and the tasks the lookahead completes never fall below the expert's own
+//! episode (tested).
+//!
+//! It is not a decentralised method: the forks see the true world and every robot's knowledge.
+//! Its cost is one episode of the expert per candidate per decision.
+
+use crate::decision::{expert_edge, Expert, Policy};
+use crate::env::Env;
+use crate::local::{Episode, LocalEngine, Observer, Quiet};
+use crate::robot::RobotBrain;
+use crate::world::{Action, Event};
+
+/// How many actions each decision tries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Options {
+    /// Feasible tasks tried per decision: the deciding robot's heaviest by its own expert
+    /// incentive (0: all of them). The expert's own action and the SPEC 4 rule's action for
+    /// no task are tried as well.
+    pub candidates: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options { candidates: 8 }
+    }
+}
+
+/// One action tried at a decision and the tasks its continuation completes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tried {
+    pub action: Action,
+    pub done: usize,
+}
+
+/// What the lookahead saw at one decision.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step {
+    /// The expert's own action.
+    pub expert: Action,
+    /// The action taken.
+    pub chosen: Action,
+    /// Every action tried, the expert's first.
+    pub tried: Vec<Tried>,
+}
+
+/// Counts over an episode.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Stats {
+    pub decisions: u64,
+    /// Decisions with more than one action to try.
+    pub choices: u64,
+    /// Forked continuations run.
+    pub forks: u64,
+    /// Decisions where the action taken is not the expert's.
+    pub changed: u64,
+}
+
+fn expert_brains(env: &Env) -> Vec<RobotBrain> {
+    (0..env.robots)
+        .map(|k| RobotBrain::new(env, k, Box::new(Expert)))
+        .collect()
+}
+
+/// The tasks done at the end of the episode if robot `ev.robot` takes `action` now and every
+/// robot follows the expert afterwards.
+fn continuation(engine: &LocalEngine<'_>, ev: &Event, action: Action) -> usize {
+    let mut expert = |_k: u32| -> Box<dyn Policy> { Box::new(Expert) };
+    let mut fork = engine.fork(&mut expert);
+    fork.finish_event_as(ev, action, &mut Quiet);
+    while fork.step(&mut Quiet) {}
+    fork.world.tasks_done()
+}
+
+/// The actions decision `ev` tries, the expert's (`expert`) first: then the rule's action for
+/// no task, then the feasible tasks by the robot's own expert incentive, heaviest first.
+fn candidates(env: &Env, brain: &RobotBrain, ev: &Event, expert: Action, k: usize) -> Vec<Action> {
+    let ws = brain.workspace();
+    let mut out = vec![expert];
+    let none = crate::decision::resolve(
+        env,
+        brain.id,
+        &brain.state,
+        &ws.feasible,
+        None,
+        crate::decision::Pending {
+            wait_until: ev.wait_until,
+            release: ev.release_pending,
+        },
+    );
+    if none != expert {
+        out.push(none);
+    }
+    let mut tasks: Vec<(f64, u32)> = match ws.rows.first() {
+        Some(row) if ws.own_row => ws
+            .feasible
+            .iter()
+            .map(|&i| (expert_edge(env, row, i).unwrap_or(0.0), i))
+            .collect(),
+        _ => ws.feasible.iter().map(|&i| (0.0, i)).collect(),
+    };
+    tasks.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    let k = if k == 0 {
+        tasks.len()
+    } else {
+        k.min(tasks.len())
+    };
+    for &(_, i) in &tasks[..k] {
+        if Action::Task(i) != expert {
+            out.push(Action::Task(i));
+        }
+    }
+    out
+}
+
+/// Runs an episode by the lookahead. `on_step` sees the engine before each decision is
+/// applied (the deciding robot's brain holds the expert's workspace of that decision), the
+/// event and what was tried; `observer` times each whole decision, lookahead included.
+pub fn run(
+    env: &Env,
+    opts: &Options,
+    observer: &mut dyn Observer,
+    on_step: &mut dyn FnMut(&LocalEngine<'_>, &Event, &Step),
+) -> (Episode, Stats) {
+    let mut engine = LocalEngine::new(env, expert_brains(env));
+    let mut stats = Stats::default();
+    while let Some(ev) = engine.begin_event() {
+        observer.decision_started();
+        let r = ev.robot as usize;
+        let expert = engine.brains[r].propose(env, &ev);
+        let actions = candidates(env, &engine.brains[r], &ev, expert, opts.candidates);
+        let tried: Vec<Tried> = if actions.len() == 1 {
+            vec![Tried {
+                action: expert,
+                done: 0,
+            }]
+        } else {
+            stats.choices += 1;
+            stats.forks += actions.len() as u64;
+            actions
+                .iter()
+                .map(|&action| Tried {
+                    action,
+                    done: continuation(&engine, &ev, action),
+                })
+                .collect()
+        };
+        // The first of the most: the expert's action unless another completes more.
+        let best = tried
+            .iter()
+            .fold(tried[0], |b, t| if t.done > b.done { *t } else { b });
+        let step = Step {
+            expert,
+            chosen: best.action,
+            tried,
+        };
+        observer.decision_finished();
+        stats.decisions += 1;
+        stats.changed += u64::from(step.chosen != step.expert);
+        on_step(&engine, &ev, &step);
+        engine.finish_event_as(&ev, step.chosen, observer);
+    }
+    let (episode, _) = engine.run(&mut Quiet);
+    (episode, stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::preset::Preset;
+
+    fn env_of(preset: Preset, tasks: usize, robots: u32, seed: u64) -> Env {
+        let s = preset.generate(tasks, robots, seed);
+        Env::new(&s)
+    }
+
+    #[test]
+    fn the_lookahead_never_completes_fewer_tasks_than_the_expert_and_its_steps_are_consistent() {
+        let mut gained = 0;
+        for seed in 0..6 {
+            let env = env_of(Preset::Bigcam, 20, 4, seed);
+            let expert = crate::local::run(&env, expert_brains(&env), &mut Quiet);
+            let mut last_best = 0;
+            let mut checked = 0;
+            let (episode, stats) = run(
+                &env,
+                &Options { candidates: 0 },
+                &mut Quiet,
+                &mut |_, _, step| {
+                    if step.tried.len() > 1 {
+                        let best = step.tried.iter().map(|t| t.done).max().expect("tried");
+                        // The expert's action continues the trajectory the last decision chose.
+                        assert!(step.tried[0].done >= last_best, "{step:?}");
+                        assert_eq!(step.tried[0].action, step.expert);
+                        let chosen = step.tried.iter().find(|t| t.action == step.chosen);
+                        assert_eq!(chosen.expect("the chosen action was tried").done, best);
+                        if step.chosen != step.expert {
+                            assert!(best > step.tried[0].done);
+                        }
+                        last_best = best;
+                        checked += 1;
+                    }
+                },
+            );
+            assert!(checked > 0);
+            assert_eq!(episode.world.tasks_done(), last_best, "seed {seed}");
+            assert!(episode.world.tasks_done() >= expert.world.tasks_done());
+            gained += episode.world.tasks_done() - expert.world.tasks_done();
+            assert_eq!(stats.decisions as usize, episode.decisions.len());
+        }
+        // On these worlds the lookahead finds better plans than the expert's.
+        assert!(gained > 0, "the lookahead gained nothing on six worlds");
+    }
+
+    #[test]
+    fn a_fork_continues_exactly_as_the_engine_would() {
+        let env = env_of(Preset::Bigcam, 30, 5, 3);
+        let whole = crate::local::run(&env, expert_brains(&env), &mut Quiet);
+        let mut engine = LocalEngine::new(&env, expert_brains(&env));
+        for _ in 0..12 {
+            assert!(engine.step(&mut Quiet));
+        }
+        let mut expert = |_k: u32| -> Box<dyn Policy> { Box::new(Expert) };
+        let (rest, _) = engine.fork(&mut expert).run(&mut Quiet);
+        assert_eq!(rest.decisions[..], whole.decisions[12..]);
+        assert_eq!(rest.world.done_at, whole.world.done_at);
+    }
+}
