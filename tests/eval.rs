@@ -874,4 +874,23 @@ fn the_lookahead_is_a_method_that_never_completes_less_than_the_expert() {
         "{err}"
     );
     assert!(!bad.exists());
+    // A policy file whose name starts with the word is a file, not the method.
+    let file = mrta_bounded(&[
+        "eval",
+        "--cells",
+        "20x3",
+        "--samples",
+        "1",
+        "-q",
+        "--methods",
+        "lookahead.onnx",
+        "--out",
+        s(&bad),
+    ]);
+    assert!(!file.status.success());
+    let err = text(&file);
+    assert!(
+        err.contains("lookahead.onnx") && !err.contains("lookahead:K"),
+        "{err}"
+    );
 }

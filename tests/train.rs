@@ -146,6 +146,39 @@ fn bad_training_inputs_are_refused_naming_them() {
     let err = String::from_utf8_lossy(&resumed.stderr);
     assert!(err.contains("broken.ckpt"), "{err}");
     assert!(!out.exists(), "a refused run wrote its output");
+    // A teacher where it has no meaning, and a teacher that does not exist.
+    let o = out.to_str().expect("utf-8");
+    for (args, says) in [
+        (
+            vec!["--kind", "incentive", "--teacher", "lookahead"],
+            "an incentive policy is fitted to the expert incentive",
+        ),
+        (
+            vec![
+                "--method",
+                "ppo",
+                "--init",
+                "x.ckpt",
+                "--teacher",
+                "lookahead",
+            ],
+            "--teacher applies to imitation only",
+        ),
+        (
+            vec!["--kind", "direct", "--teacher", "oracle"],
+            "unknown teacher \"oracle\"",
+        ),
+    ] {
+        let refused = mrta(&[&["train"], &args[..], &["--steps", "1", "--out", o]].concat());
+        assert_eq!(
+            refused.status.code().map(|c| c != 0),
+            Some(true),
+            "{args:?}"
+        );
+        let err = String::from_utf8_lossy(&refused.stderr);
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(!out.exists(), "a refused run wrote its output");
+    }
 }
 
 #[test]

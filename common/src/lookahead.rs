@@ -9,7 +9,8 @@
 //! the base policy: the episode is deterministic and the expert's own action is always tried,
 //! so the continuation of the action taken is a trajectory the next decision tries again (its
 //! expert action), and the tasks the lookahead completes never fall below the expert's own
-//! episode (tested).
+//! episode (tested). This rests on the expert being stateless and deterministic: its decision
+//! depends only on the robot's knowledge, its state and the event.
 //!
 //! It is not a decentralised method: the forks see the true world and every robot's knowledge.
 //! Its cost is one episode of the expert per candidate per decision.
@@ -59,7 +60,8 @@ pub struct Stats {
     pub decisions: u64,
     /// Decisions with more than one action to try.
     pub choices: u64,
-    /// Forked continuations run.
+    /// Forked continuations run (the expert's action continues the trajectory being followed
+    /// and is not forked again, except at the first choice).
     pub forks: u64,
     /// Decisions where the action taken is not the expert's.
     pub changed: u64,
@@ -133,6 +135,10 @@ pub fn run(
 ) -> (Episode, Stats) {
     let mut engine = LocalEngine::new(env, expert_brains(env));
     let mut stats = Stats::default();
+    // The tasks done at the end of the trajectory being followed (the last choice's best
+    // continuation): the expert's action at the next choice continues it, so its fork can be
+    // skipped (debug builds run it and check that it ends the same).
+    let mut following: Option<usize> = None;
     while let Some(ev) = engine.begin_event() {
         observer.decision_started();
         let r = ev.robot as usize;
@@ -145,12 +151,21 @@ pub fn run(
             }]
         } else {
             stats.choices += 1;
-            stats.forks += actions.len() as u64;
             actions
                 .iter()
-                .map(|&action| Tried {
-                    action,
-                    done: continuation(&engine, &ev, action),
+                .enumerate()
+                .map(|(n, &action)| {
+                    let done = match following {
+                        Some(done) if n == 0 => {
+                            debug_assert_eq!(done, continuation(&engine, &ev, action));
+                            done
+                        }
+                        _ => {
+                            stats.forks += 1;
+                            continuation(&engine, &ev, action)
+                        }
+                    };
+                    Tried { action, done }
                 })
                 .collect()
         };
@@ -158,6 +173,9 @@ pub fn run(
         let best = tried
             .iter()
             .fold(tried[0], |b, t| if t.done > b.done { *t } else { b });
+        if tried.len() > 1 {
+            following = Some(best.done);
+        }
         let step = Step {
             expert,
             chosen: best.action,
@@ -199,7 +217,9 @@ mod tests {
                     if step.tried.len() > 1 {
                         let best = step.tried.iter().map(|t| t.done).max().expect("tried");
                         // The expert's action continues the trajectory the last decision chose.
-                        assert!(step.tried[0].done >= last_best, "{step:?}");
+                        if last_best > 0 {
+                            assert_eq!(step.tried[0].done, last_best, "{step:?}");
+                        }
                         assert_eq!(step.tried[0].action, step.expert);
                         let chosen = step.tried.iter().find(|t| t.action == step.chosen);
                         assert_eq!(chosen.expect("the chosen action was tried").done, best);
@@ -222,6 +242,47 @@ mod tests {
     }
 
     #[test]
+    fn on_a_world_with_releases_failures_and_a_comm_range_the_lookahead_stays_exact() {
+        for seed in 0..3 {
+            let mut s = Preset::Capamtd.generate(25, 4, seed);
+            crate::variant::release_online(&mut s, 0.4, seed);
+            s.failures = vec![
+                crate::scenario::FailureSpec {
+                    robot: 1,
+                    time: None,
+                    event: Some(6),
+                },
+                crate::scenario::FailureSpec {
+                    robot: 3,
+                    time: Some(200.0),
+                    event: None,
+                },
+            ];
+            s.validate().expect("a valid variant");
+            let env = Env::new(&s);
+            assert!(!env.releases.is_empty() && env.comm_range.is_some());
+            let expert = crate::local::run(&env, expert_brains(&env), &mut Quiet);
+            let mut last_best = None;
+            let (episode, _) = run(
+                &env,
+                &Options { candidates: 0 },
+                &mut Quiet,
+                &mut |_, _, step| {
+                    if step.tried.len() > 1 {
+                        if let Some(best) = last_best {
+                            assert_eq!(step.tried[0].done, best, "seed {seed}: {step:?}");
+                        }
+                        last_best = step.tried.iter().map(|t| t.done).max();
+                    }
+                },
+            );
+            assert_eq!(Some(episode.world.tasks_done()), last_best, "seed {seed}");
+            assert!(episode.world.tasks_done() >= expert.world.tasks_done());
+            assert_eq!(episode.world.failures().len(), 2, "seed {seed}");
+        }
+    }
+
+    #[test]
     fn a_fork_continues_exactly_as_the_engine_would() {
         let env = env_of(Preset::Bigcam, 30, 5, 3);
         let whole = crate::local::run(&env, expert_brains(&env), &mut Quiet);
@@ -231,6 +292,14 @@ mod tests {
         }
         let mut expert = |_k: u32| -> Box<dyn Policy> { Box::new(Expert) };
         let (rest, _) = engine.fork(&mut expert).run(&mut Quiet);
+        assert_eq!(rest.decisions[..], whole.decisions[12..]);
+        assert_eq!(rest.world.done_at, whole.world.done_at);
+        // Mid-event, as the lookahead forks: after the arrival and the first exchange.
+        let ev = engine.begin_event().expect("an event");
+        let action = engine.brains[ev.robot as usize].propose(&env, &ev);
+        let mut fork = engine.fork(&mut expert);
+        fork.finish_event_as(&ev, action, &mut Quiet);
+        let (rest, _) = fork.run(&mut Quiet);
         assert_eq!(rest.decisions[..], whole.decisions[12..]);
         assert_eq!(rest.world.done_at, whole.world.done_at);
     }

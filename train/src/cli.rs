@@ -76,9 +76,10 @@ pub struct TrainArgs {
     #[arg(long)]
     pub resume: Option<PathBuf>,
     /// Imitation: who labels the samples: `expert`, or `lookahead[:K]`, the one-step lookahead
-    /// over the expert (K candidate tasks per decision, default 8, 0 all; it completes more
-    /// tasks than the expert; about 0.1 s per 50x6 episode, 1.4 s per 100x12). A new run only
-    /// (--resume keeps its own). [default: expert]
+    /// over the expert (K candidate tasks per decision, default 8, 0 all; never fewer tasks
+    /// than the expert, typically more; about 0.1 s per 50x6 episode, 1.4 s per 100x12). A new
+    /// imitation run of a direct or residual policy only (--resume keeps its own).
+    /// [default: expert]
     #[arg(long)]
     pub teacher: Option<crate::data::Teacher>,
     /// Training scenarios (seeds 0..N): every decision the teacher makes in each is a sample.
@@ -144,9 +145,10 @@ pub struct TrainArgs {
     /// PPO: weight of the entropy bonus.
     #[arg(long, default_value_t = 0.01)]
     pub entropy: f64,
-    /// PPO: the worlds of the rollouts, taken in turn ([PRESET:]TASKSxROBOTS, comma-separated,
-    /// e.g. 50x6,100x24,capamtd:100x13; without a preset, --init's); the policy's crop stays
-    /// --init's size. Default: --init's preset and size.
+    /// The worlds of the PPO rollouts or of the imitation scenarios, taken in turn
+    /// ([PRESET:]TASKSxROBOTS, comma-separated, e.g. 50x6,100x24,capamtd:100x13; without a
+    /// preset, the run's); the policy's crop stays the run's size (--tasks x --robots, or
+    /// --init's). Default: the run's preset and size.
     #[arg(long, value_delimiter = ',')]
     pub cells: Vec<crate::ppo::RolloutCell>,
 }
@@ -160,6 +162,12 @@ pub fn run(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
     );
     match args.method {
         Method::Imitation => crate::imitate::drive(args, command),
-        Method::Ppo => crate::ppo::drive(args, command),
+        Method::Ppo => {
+            anyhow::ensure!(
+                args.teacher.is_none(),
+                "--teacher applies to imitation only (PPO learns from its rollouts' rewards)"
+            );
+            crate::ppo::drive(args, command)
+        }
     }
 }

@@ -25,6 +25,7 @@ use crate::data::{self, batch, Sample, Teacher};
 use crate::eval::{HELD_OUT_SEED, VALIDATION_SEED};
 use crate::output::{self, sibling, write_policy, Card, Report};
 use crate::plot::Series;
+use crate::ppo::{cell_of, RolloutCell};
 
 /// Everything that defines a training run (kept in its checkpoints).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -106,8 +107,11 @@ pub struct CurvePoint {
     /// Mean training loss over the steps since the previous point.
     pub train_loss: f64,
     pub validation_loss: f64,
-    /// Direct: share of validation decisions where the argmax is the expert's choice.
+    /// Direct: share of validation decisions where the argmax is the teacher's choice.
     /// Incentive: share of validation edges whose mean is within 10 % of the expert's.
+    /// Residual: the same of its factor against 1; taught by another teacher than the expert,
+    /// the share of the decisions where the teacher's choice differs from the expert's in which
+    /// the deciding robot's log factors favour the teacher's task.
     pub validation_agreement: f64,
     /// Training wall time so far (seconds, summed over resumed sessions).
     pub seconds: f64,
@@ -124,6 +128,8 @@ pub struct Checkpoint {
     pub curve: Vec<CurvePoint>,
     /// Who labelled the samples (version 3).
     pub teacher: Teacher,
+    /// The worlds of the samples, taken in turn (version 3; empty: the configuration's).
+    pub cells: Vec<RolloutCell>,
 }
 
 /// A version 2 checkpoint: a version 3 one without `teacher` (its samples were the expert's).
@@ -185,6 +191,7 @@ impl Checkpoint {
                 adam: c.adam,
                 curve: c.curve,
                 teacher: Teacher::Expert,
+                cells: Vec::new(),
             });
         }
         refuse_other_version(&bytes, path, CHECKPOINT_FORMAT)?;
@@ -209,10 +216,17 @@ impl Checkpoint {
     }
 }
 
+/// Who labels the samples, and where.
+struct Taught {
+    teacher: Teacher,
+    cells: Vec<RolloutCell>,
+}
+
 /// An imitation run in progress.
 pub struct Trainer {
     pub config: TrainConfig,
     pub teacher: Teacher,
+    pub cells: Vec<RolloutCell>,
     pub net: Net,
     pub adam: Adam,
     pub step: u64,
@@ -248,8 +262,11 @@ fn pick(seed: u64, step: u64, j: u64, n: usize) -> usize {
 /// task over the expert's in the deciding robot's log factors.
 const RESIDUAL_MARGIN: f64 = 1.0;
 
-/// The imitation loss of a batch, and the agreement measure of [`CurvePoint`].
-fn loss(net: &mut Net, b: &data::Batch) -> anyhow::Result<(Tensor, f64)> {
+/// The imitation loss of a batch, and the agreement measure of [`CurvePoint`] as (agreeing,
+/// out of): a residual taught by another teacher than the expert counts its differing samples
+/// (`taught`), everything else every sample (or edge share).
+fn loss(net: &mut Net, b: &data::Batch, taught: bool) -> anyhow::Result<(Tensor, f64, f64)> {
+    let size = b.differs.dims1()?.max(1) as f64;
     let out = net.forward(&b.inputs)?;
     match net.kind {
         Kind::Incentive => {
@@ -268,7 +285,8 @@ fn loss(net: &mut Net, b: &data::Batch) -> anyhow::Result<(Tensor, f64)> {
             let em = (dm.sqr()? * mask)?.sum_all()?.broadcast_div(&n)?;
             let ds = (std - (&target + 0.1f64.ln())?)?;
             let es = (ds.sqr()? * mask)?.sum_all()?.broadcast_div(&n)?;
-            Ok(((em + (es * 0.1)?)?, within_10_percent(&dm, mask, &n)?))
+            let agree = within_10_percent(&dm, mask, &n)?;
+            Ok(((em + (es * 0.1)?)?, agree * size, size))
         }
         Kind::Residual => {
             // The expert is a log factor of 0 on every edge: the untrained residual network
@@ -285,17 +303,16 @@ fn loss(net: &mut Net, b: &data::Batch) -> anyhow::Result<(Tensor, f64)> {
             let el = (lf.sqr()? * mask)?.sum_all()?.broadcast_div(&n)?;
             let own = lf.narrow(1, 0, 1)?.squeeze(1)?; // [B, T]
             let gap = ((&own * &b.raise)?.sum(1)? - (&own * &b.lower)?.sum(1)?)?; // [B]
-            let soft = ((gap.neg()? + RESIDUAL_MARGIN)?.exp()? + 1.0)?.log()?;
-            let batch = b.differs.dims1()?.max(1) as f64;
-            let dev = ((soft * &b.differs)?.sum_all()? / batch)?;
+            let soft = softplus(&(gap.neg()? + RESIDUAL_MARGIN)?)?;
+            let dev = ((soft * &b.differs)?.sum_all()? / size)?;
+            if !taught {
+                let agree = within_10_percent(lf, mask, &n)?;
+                return Ok(((el + dev)?, agree * size, size));
+            }
             let differing = f64::from(b.differs.sum_all()?.to_scalar::<f32>()?);
-            let agreement = if differing > 0.0 {
-                let right = gap.gt(0.0)?.to_dtype(candle_core::DType::F32)?;
-                f64::from((right * &b.differs)?.sum_all()?.to_scalar::<f32>()?) / differing
-            } else {
-                within_10_percent(lf, mask, &n)?
-            };
-            Ok(((el + dev)?, agreement))
+            let right = gap.gt(0.0)?.to_dtype(candle_core::DType::F32)?;
+            let right = f64::from((right * &b.differs)?.sum_all()?.to_scalar::<f32>()?);
+            Ok(((el + dev)?, right, differing))
         }
         Kind::Direct => {
             let scores = out
@@ -309,9 +326,14 @@ fn loss(net: &mut Net, b: &data::Batch) -> anyhow::Result<(Tensor, f64)> {
                 .to_dtype(candle_core::DType::F32)?
                 .mean_all()?
                 .to_scalar::<f32>()?;
-            Ok((nll, f64::from(agree)))
+            Ok((nll, f64::from(agree) * size, size))
         }
     }
+}
+
+/// ln(1 + e^x), without overflow for large x.
+fn softplus(x: &Tensor) -> candle_core::Result<Tensor> {
+    x.relu()? + ((x.abs()?.neg()?.exp()? + 1.0)?.log()?)
 }
 
 /// Runs `f` on chunks of at most `size` samples.
@@ -321,11 +343,16 @@ fn chunks(samples: &[Sample], size: usize) -> impl Iterator<Item = Vec<&Sample>>
 
 impl Trainer {
     /// A new run: records the teacher's samples and draws the initial weights.
-    pub fn new(config: TrainConfig, teacher: Teacher) -> anyhow::Result<Trainer> {
+    pub fn new(
+        config: TrainConfig,
+        teacher: Teacher,
+        cells: Vec<RolloutCell>,
+    ) -> anyhow::Result<Trainer> {
         let spec = config.spec()?;
         let net = Net::new(spec)?;
         let adam = Adam::new(config.lr, &net.params);
-        Trainer::with_state(config, teacher, net, adam, 0, Vec::new())
+        let taught = Taught { teacher, cells };
+        Trainer::with_state(config, taught, net, adam, 0, Vec::new())
     }
 
     /// A run continued from its checkpoint.
@@ -338,12 +365,16 @@ impl Trainer {
             c.adam.m.len(),
             net.params.len()
         );
-        Trainer::with_state(c.config, c.teacher, net, c.adam, c.step, c.curve)
+        let taught = Taught {
+            teacher: c.teacher,
+            cells: c.cells,
+        };
+        Trainer::with_state(c.config, taught, net, c.adam, c.step, c.curve)
     }
 
     fn with_state(
         config: TrainConfig,
-        teacher: Teacher,
+        taught: Taught,
         net: Net,
         adam: Adam,
         step: u64,
@@ -359,13 +390,21 @@ impl Trainer {
              reach the next range)",
             HELD_OUT_SEED - VALIDATION_SEED
         );
-        let preset = config.preset()?;
+        let Taught { teacher, cells } = taught;
         let (t, r) = (config.tasks, config.robots);
         let graph = config.task_graph()?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let worlds = |first: u64, count: usize| -> anyhow::Result<Vec<mrta_common::Scenario>> {
+            (0..count as u64)
+                .map(|n| {
+                    let (preset, tasks, robots) = cell_of(&cells, &config, n)?;
+                    Ok(preset.generate(tasks, robots, first + n))
+                })
+                .collect()
+        };
         let train = data::samples(
             teacher,
-            &data::scenarios(preset, t, r, 0, config.scenarios),
+            &worlds(0, config.scenarios)?,
             t,
             r as usize,
             graph,
@@ -373,7 +412,7 @@ impl Trainer {
         );
         let validation = data::samples(
             teacher,
-            &data::scenarios(preset, t, r, VALIDATION_SEED, config.validation),
+            &worlds(VALIDATION_SEED, config.validation)?,
             t,
             r as usize,
             graph,
@@ -388,6 +427,7 @@ impl Trainer {
         Ok(Trainer {
             config,
             teacher,
+            cells,
             net,
             adam,
             step,
@@ -421,7 +461,7 @@ impl Trainer {
             .map(|j| &self.train[pick(self.config.seed, self.step, j, n)])
             .collect();
         let b = batch(&picked, self.config.tasks, self.config.robots as usize)?;
-        let (l, _) = loss(&mut self.net, &b)?;
+        let (l, _, _) = loss(&mut self.net, &b, self.teacher != Teacher::Expert)?;
         let grads = l.backward()?;
         self.adam.step(&self.net.params, &grads)?;
         self.step += 1;
@@ -447,22 +487,25 @@ impl Trainer {
         r
     }
 
-    /// Mean loss and agreement over `samples` (weighted by chunk size).
+    /// Mean loss (weighted by chunk size) and agreement (agreeing over counted, summed over
+    /// the chunks; NaN when nothing counts) over `samples`.
     fn mean_loss(&mut self, samples: &[Sample]) -> anyhow::Result<(f64, f64)> {
-        let (mut sum, mut agree, mut count) = (0.0, 0.0, 0usize);
+        let (mut sum, mut agree, mut of, mut count) = (0.0, 0.0, 0.0, 0usize);
         let (t, r) = (self.config.tasks, self.config.robots as usize);
+        let taught = self.teacher != Teacher::Expert;
         for chunk in chunks(samples, 64) {
             let b = batch(&chunk, t, r)?;
-            let (l, a) = loss(&mut self.net, &b)?;
+            let (l, right, counted) = loss(&mut self.net, &b, taught)?;
             sum += f64::from(l.to_scalar::<f32>()?) * chunk.len() as f64;
-            agree += a * chunk.len() as f64;
+            agree += right;
+            of += counted;
             count += chunk.len();
         }
         if count == 0 {
             return Ok((f64::NAN, f64::NAN));
         }
-        let c = count as f64;
-        Ok((sum / c, agree / c))
+        let agreement = if of > 0.0 { agree / of } else { f64::NAN };
+        Ok((sum / count as f64, agreement))
     }
 
     /// Adds a curve point (validation now, training loss since the last point).
@@ -499,6 +542,7 @@ impl Trainer {
             adam: self.adam.clone(),
             curve: self.curve.clone(),
             teacher: self.teacher,
+            cells: self.cells.clone(),
         })
     }
 }
@@ -608,6 +652,14 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                     c.teacher
                 );
             }
+            if !args.cells.is_empty() && args.cells != c.cells {
+                anyhow::bail!(
+                    "--cells: checkpoint {} draws its samples from {:?} (a resumed run keeps \
+                     its cells)",
+                    path.display(),
+                    c.cells.iter().map(|c| c.to_string()).collect::<Vec<_>>()
+                );
+            }
             Trainer::resume(c)?
         }
         None => {
@@ -631,7 +683,13 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 config.arch,
                 kind
             );
-            Trainer::new(config, args.teacher.unwrap_or(Teacher::Expert))?
+            let teacher = args.teacher.unwrap_or(Teacher::Expert);
+            anyhow::ensure!(
+                teacher == Teacher::Expert || kind != PolicyKind::Incentive,
+                "--teacher {teacher}: an incentive policy is fitted to the expert incentive, \
+                 which no other teacher gives (teach a direct or residual policy)"
+            );
+            Trainer::new(config, teacher, args.cells.clone())?
         }
     };
     eprintln!(
@@ -695,24 +753,44 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
     let card = Card {
         name: format!("{}-imitation-{}-{}x{}", c.arch, c.preset, c.tasks, c.robots),
         description: format!(
-            "{} {} policy trained by imitation of the expert (BiG-MRTA) {} (mrta train, {} \
-             steps, batch {}, lr {}, {} training scenarios)",
+            "{} {} policy trained by imitation of {} {} (mrta train, {} steps, batch {}, lr {}, \
+             {} training scenarios)",
             c.arch,
             trainer.net.kind.name(),
-            match trainer.net.kind {
-                Kind::Incentive => "incentive weights",
-                Kind::Residual => "incentive weights (a log factor of 0)",
-                Kind::Direct => "choices",
+            match trainer.teacher {
+                Teacher::Expert => "the expert (BiG-MRTA)".to_string(),
+                Teacher::Lookahead { candidates } => format!(
+                    "the one-step lookahead over the expert ({candidates} candidate tasks per \
+                     decision)"
+                ),
+            },
+            match (trainer.net.kind, trainer.teacher) {
+                (Kind::Incentive, _) => "incentive weights",
+                (Kind::Residual, Teacher::Expert) => "incentive weights (a log factor of 0)",
+                (Kind::Residual, _) => "choices (as log factors of the expert incentive)",
+                (Kind::Direct, _) => "choices",
             },
             trainer.step,
             c.batch,
             c.lr,
             c.scenarios
         ),
-        trained_on: format!(
-            "preset {} {}x{}, seeds 0..{}",
-            c.preset, c.tasks, c.robots, c.scenarios
-        ),
+        trained_on: if trainer.cells.is_empty() {
+            format!(
+                "preset {} {}x{}, seeds 0..{}",
+                c.preset, c.tasks, c.robots, c.scenarios
+            )
+        } else {
+            let cells: Vec<String> = trainer.cells.iter().map(|c| c.to_string()).collect();
+            format!(
+                "preset {}, cells {} in turn (crop {}x{}), seeds 0..{}",
+                c.preset,
+                cells.join(","),
+                c.tasks,
+                c.robots,
+                c.scenarios
+            )
+        },
         command,
         method: "imitation",
         train: vec![("steps", trainer.step.to_string())],

@@ -255,7 +255,7 @@ pub(crate) mod training {
     #[test]
     fn a_short_run_lowers_the_imitation_loss_and_exports_a_usable_policy() {
         for arch in ["bigcam", "capam"] {
-            let mut t = Trainer::new(config(arch), Teacher::Expert).expect("trainer");
+            let mut t = Trainer::new(config(arch), Teacher::Expert, Vec::new()).expect("trainer");
             let (before, _) = t.training_loss().expect("loss");
             for _ in 0..60 {
                 t.step().expect("step");
@@ -280,11 +280,13 @@ pub(crate) mod training {
 
     #[test]
     fn resume_continues_the_same_run() {
-        let mut straight = Trainer::new(config("capam"), Teacher::Expert).expect("trainer");
+        let mut straight =
+            Trainer::new(config("capam"), Teacher::Expert, Vec::new()).expect("trainer");
         for _ in 0..12 {
             straight.step().expect("step");
         }
-        let mut first = Trainer::new(config("capam"), Teacher::Expert).expect("trainer");
+        let mut first =
+            Trainer::new(config("capam"), Teacher::Expert, Vec::new()).expect("trainer");
         for _ in 0..5 {
             first.step().expect("step");
         }
@@ -314,18 +316,24 @@ pub(crate) mod training {
     }
 
     #[test]
-    fn a_run_taught_by_the_lookahead_resumes_with_its_teacher_and_a_version_2_file_is_read() {
+    fn a_run_taught_by_the_lookahead_across_cells_resumes_with_both_and_a_version_2_file_is_read() {
         let teacher = Teacher::Lookahead { candidates: 4 };
-        let mut t = Trainer::new(config("capam"), teacher).expect("trainer");
+        let cells: Vec<crate::ppo::RolloutCell> = ["20x3", "capamtd:30x4"]
+            .map(|c| c.parse().expect("a cell"))
+            .to_vec();
+        let mut t = Trainer::new(config("capam"), teacher, cells.clone()).expect("trainer");
+        // Half the scenarios are 30-task capamtd worlds: more decisions than at 20x3 alone.
+        let plain = Trainer::new(config("capam"), teacher, Vec::new()).expect("trainer");
+        assert!(t.train_samples() > plain.train_samples());
         t.step().expect("step");
         let dir = tempfile::tempdir().expect("dir");
         let path = dir.path().join("run.ckpt");
         let c = t.checkpoint().expect("checkpoint");
         c.save(&path).expect("save");
         let back = Checkpoint::load(&path).expect("load");
-        assert_eq!(back.teacher, teacher);
+        assert_eq!((back.teacher, &back.cells), (teacher, &cells));
         let resumed = Trainer::resume(back).expect("resume");
-        assert_eq!(resumed.teacher, teacher);
+        assert_eq!((resumed.teacher, &resumed.cells), (teacher, &cells));
         assert_eq!(resumed.train_samples(), t.train_samples());
         // A version 2 file (no teacher) is the same run, taught by the expert.
         let v2 = crate::imitate::CheckpointV2 {
@@ -339,7 +347,7 @@ pub(crate) mod training {
         let old = dir.path().join("v2.ckpt");
         std::fs::write(&old, postcard::to_stdvec(&v2).expect("encode")).expect("write");
         let read = Checkpoint::load(&old).expect("a version 2 checkpoint is read");
-        assert_eq!(read.teacher, Teacher::Expert);
+        assert_eq!((read.teacher, read.cells.len()), (Teacher::Expert, 0));
         assert_eq!((read.step, &read.weights), (c.step, &c.weights));
     }
 
@@ -379,7 +387,7 @@ pub(crate) mod training {
     fn a_residual_taught_by_the_lookahead_learns_to_favour_the_teachers_choices() {
         for arch in ["bigcam-residual", "bigcam-residual-centred"] {
             let teacher = Teacher::Lookahead { candidates: 0 };
-            let mut t = Trainer::new(config(arch), teacher).expect("trainer");
+            let mut t = Trainer::new(config(arch), teacher, Vec::new()).expect("trainer");
             assert!(
                 t.differing_samples() > 0,
                 "the teacher never left the expert"

@@ -71,12 +71,18 @@ impl Method {
 
 /// `lookahead` (8 candidate tasks per decision) or `lookahead:K` (K; 0 = every feasible task).
 fn parse_lookahead(policy: &str) -> anyhow::Result<Option<mrta_common::lookahead::Options>> {
-    let Some(rest) = policy.strip_prefix(crate::run::LOOKAHEAD) else {
+    let mut opts = mrta_common::lookahead::Options::default();
+    if policy == crate::run::LOOKAHEAD {
+        return Ok(Some(opts));
+    }
+    let Some(k) = policy
+        .strip_prefix(crate::run::LOOKAHEAD)
+        .and_then(|rest| rest.strip_prefix(':'))
+    else {
         return Ok(None);
     };
-    let mut opts = mrta_common::lookahead::Options::default();
-    if !rest.is_empty() {
-        let k = rest.strip_prefix(':').and_then(|k| k.parse().ok());
+    {
+        let k = k.parse().ok();
         opts.candidates = k.ok_or_else(|| {
             anyhow::anyhow!(
                 "{policy:?}: expected `lookahead` or `lookahead:K` (K candidate tasks per \

@@ -138,19 +138,29 @@ impl std::str::FromStr for RolloutCell {
 impl PpoConfig {
     /// The world of rollout `n` of the run: preset, tasks, robots.
     pub fn cell(&self, config: &TrainConfig, n: u64) -> anyhow::Result<(Preset, usize, u32)> {
-        if self.cells.is_empty() {
-            return Ok((config.preset()?, config.tasks, config.robots));
-        }
-        let c = &self.cells[(n % self.cells.len() as u64) as usize];
-        let preset = match &c.preset {
-            None => config.preset()?,
-            Some(name) => Preset::ALL
-                .into_iter()
-                .find(|p| p.name() == name)
-                .ok_or_else(|| anyhow::anyhow!("unknown preset {name:?} in the cells"))?,
-        };
-        Ok((preset, c.tasks, c.robots))
+        cell_of(&self.cells, config, n)
     }
+}
+
+/// The world of scenario `n` when scenarios are drawn from `cells` in turn (`cells[n % len]`; a
+/// cell without a preset has `config`'s); without cells, `config`'s preset and size.
+pub fn cell_of(
+    cells: &[RolloutCell],
+    config: &TrainConfig,
+    n: u64,
+) -> anyhow::Result<(Preset, usize, u32)> {
+    if cells.is_empty() {
+        return Ok((config.preset()?, config.tasks, config.robots));
+    }
+    let c = &cells[(n % cells.len() as u64) as usize];
+    let preset = match &c.preset {
+        None => config.preset()?,
+        Some(name) => Preset::ALL
+            .into_iter()
+            .find(|p| p.name() == name)
+            .ok_or_else(|| anyhow::anyhow!("unknown preset {name:?} in the cells"))?,
+    };
+    Ok((preset, c.tasks, c.robots))
 }
 
 impl Default for PpoConfig {

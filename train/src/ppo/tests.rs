@@ -22,6 +22,7 @@ fn init(arch: &str) -> Checkpoint {
         curve: Vec::new(),
         config,
         teacher: crate::data::Teacher::Expert,
+        cells: Vec::new(),
     }
 }
 
