@@ -3,6 +3,7 @@
 //! every edge the model sees (SPEC 4.1), and the expert's choice (SPEC 4).
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
 use candle_core::{Device, Tensor};
@@ -198,8 +199,9 @@ impl std::str::FromStr for Teacher {
 }
 
 /// Every decision `teacher` makes on each scenario, as samples labelled with its choice, in
-/// scenario order (scenarios labelled on up to `threads` threads; the result does not depend
-/// on how many).
+/// scenario order (scenarios labelled on up to `threads` threads, each taking the next
+/// scenario not taken; the result does not depend on how many). `progress(done, total)` is
+/// called after each scenario the lookahead labels.
 pub fn samples(
     teacher: Teacher,
     scenarios: &[Scenario],
@@ -207,6 +209,7 @@ pub fn samples(
     robots: usize,
     task_graph: TaskGraph,
     threads: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Vec<Sample> {
     let candidates = match teacher {
         Teacher::Expert => return expert_samples(scenarios, tasks, robots, task_graph),
@@ -249,17 +252,31 @@ pub fn samples(
         out
     };
     let threads = threads.clamp(1, scenarios.len().max(1));
-    let per = scenarios.len().div_ceil(threads);
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = scenarios
-            .chunks(per.max(1))
-            .map(|chunk| scope.spawn(move || chunk.iter().flat_map(one).collect::<Vec<_>>()))
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let mut labelled: Vec<(usize, Vec<Sample>)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let n = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(scenario) = scenarios.get(n) else {
+                            break mine;
+                        };
+                        mine.push((n, one(scenario)));
+                        progress(done.fetch_add(1, Ordering::Relaxed) + 1, scenarios.len());
+                    }
+                })
+            })
             .collect();
         handles
             .into_iter()
             .flat_map(|h| h.join().expect("a labelling thread panicked"))
             .collect()
-    })
+    });
+    labelled.sort_unstable_by_key(|&(n, _)| n);
+    labelled.into_iter().flat_map(|(_, s)| s).collect()
 }
 
 /// The scenarios of a data set: `count` of `preset` at `tasks` x `robots`, seeds from `first`.

@@ -402,6 +402,20 @@ impl Trainer {
                 })
                 .collect()
         };
+        let started = Instant::now();
+        let last = std::sync::Mutex::new(0.0f64);
+        let show = |what: &'static str| {
+            let (started, last) = (&started, &last);
+            move |done: usize, total: usize| {
+                let s = started.elapsed().as_secs_f64();
+                if let Ok(mut last) = last.lock() {
+                    if done == total || s - *last >= 10.0 {
+                        *last = s;
+                        eprintln!("labelling {what} scenarios: {done}/{total} ({s:.0} s)");
+                    }
+                }
+            }
+        };
         let train = data::samples(
             teacher,
             &worlds(0, config.scenarios)?,
@@ -409,6 +423,7 @@ impl Trainer {
             r as usize,
             graph,
             threads,
+            &show("training"),
         );
         let validation = data::samples(
             teacher,
@@ -417,6 +432,7 @@ impl Trainer {
             r as usize,
             graph,
             threads,
+            &show("validation"),
         );
         anyhow::ensure!(
             !train.is_empty(),

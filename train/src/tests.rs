@@ -357,8 +357,24 @@ pub(crate) mod training {
         use mrta_policy::contract::TaskGraph;
         let scenarios = crate::data::scenarios(Preset::Bigcam, 20, 3, 5, 4);
         let teacher = Teacher::Lookahead { candidates: 0 };
-        let one = crate::data::samples(teacher, &scenarios, 20, 3, TaskGraph::Feature, 1);
-        let two = crate::data::samples(teacher, &scenarios, 20, 3, TaskGraph::Feature, 2);
+        let one = crate::data::samples(
+            teacher,
+            &scenarios,
+            20,
+            3,
+            TaskGraph::Feature,
+            1,
+            &|_, _| {},
+        );
+        let two = crate::data::samples(
+            teacher,
+            &scenarios,
+            20,
+            3,
+            TaskGraph::Feature,
+            2,
+            &|_, _| {},
+        );
         assert!(!one.is_empty());
         assert_eq!(one.len(), two.len());
         let mask_at = mrta_policy::contract::Input::ALL
@@ -373,8 +389,15 @@ pub(crate) mod training {
             }
         }
         // Its episodes are not the expert's: other states or other labels.
-        let expert =
-            crate::data::samples(Teacher::Expert, &scenarios, 20, 3, TaskGraph::Feature, 1);
+        let expert = crate::data::samples(
+            Teacher::Expert,
+            &scenarios,
+            20,
+            3,
+            TaskGraph::Feature,
+            1,
+            &|_, _| {},
+        );
         let same = expert.len() == one.len()
             && expert
                 .iter()
