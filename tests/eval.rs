@@ -853,42 +853,30 @@ fn the_lookahead_is_a_method_that_never_completes_less_than_the_expert() {
         gained += done(&scenario[1]) - done(&scenario[0]);
     }
     assert!(gained > 0, "the lookahead gained no task on 8 scenarios");
-    // A malformed candidate count is refused before anything is written.
+    // Refused before anything is written: a malformed candidate count; a policy file whose
+    // name starts with the word (a file, not the method, and missing).
     let bad = dir.path().join("bad");
-    let refused = mrta_bounded(&[
-        "eval",
-        "--cells",
-        "20x3",
-        "--samples",
-        "1",
-        "-q",
-        "--methods",
-        "expert,lookahead:x",
-        "--out",
-        s(&bad),
-    ]);
-    assert!(!refused.status.success());
-    let err = text(&refused);
+    let refused = |methods: &str| {
+        let args = [
+            "eval",
+            "--cells",
+            "20x3",
+            "--samples",
+            "1",
+            "-q",
+            "--methods",
+        ];
+        let out = mrta_bounded(&[&args[..], &[methods, "--out", s(&bad)]].concat());
+        assert!(!out.status.success(), "{methods}");
+        assert!(!bad.exists(), "{methods}");
+        text(&out)
+    };
+    let err = refused("expert,lookahead:x");
     assert!(
         err.contains("lookahead:x") && err.contains("lookahead:K"),
         "{err}"
     );
-    assert!(!bad.exists());
-    // A policy file whose name starts with the word is a file, not the method.
-    let file = mrta_bounded(&[
-        "eval",
-        "--cells",
-        "20x3",
-        "--samples",
-        "1",
-        "-q",
-        "--methods",
-        "lookahead.onnx",
-        "--out",
-        s(&bad),
-    ]);
-    assert!(!file.status.success());
-    let err = text(&file);
+    let err = refused("lookahead.onnx");
     assert!(
         err.contains("lookahead.onnx") && !err.contains("lookahead:K"),
         "{err}"

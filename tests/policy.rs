@@ -386,13 +386,7 @@ fn expert_incentive_file_decides_like_expert() {
         let (mut max_delta, mut certified, mut decisions) = (0.0f64, 0, 0);
         while let Some(ev) = engine.begin_event() {
             let brain = &engine.brains[ev.robot as usize];
-            let view = View {
-                env: &env,
-                me: brain.id,
-                t: ev.time,
-                know: &brain.know,
-                own: &brain.state,
-            };
+            let view = brain.view(&env, ev.time);
             let mut ws = Workspace::new();
             ws.prepare(&view);
             if !ws.feasible.is_empty() {

@@ -78,6 +78,17 @@ impl RobotBrain {
         }
     }
 
+    /// What this robot sees when it decides at time `t`.
+    pub fn view<'a>(&'a self, env: &'a Env, t: f64) -> View<'a> {
+        View {
+            env,
+            me: self.id,
+            t,
+            know: &self.know,
+            own: &self.state,
+        }
+    }
+
     /// What the robot would do at event `ev`: knowledge -> policy -> SPEC 4 rule. Changes
     /// neither its state nor its knowledge (only its scratch buffers and policy generator).
     pub fn propose(&mut self, env: &Env, ev: &Event) -> Action {

@@ -228,13 +228,7 @@ pub fn samples(
             if ws.feasible.is_empty() || !ws.own_row || step.tried.len() < 2 {
                 return;
             }
-            let view = View {
-                env: &env,
-                me: brain.id,
-                t: ev.time,
-                know: &brain.know,
-                own: &brain.state,
-            };
+            let view = brain.view(&env, ev.time);
             let task = |a: Action| match a {
                 Action::Task(i) => Some(i),
                 _ => None,
