@@ -129,6 +129,43 @@ fn a_preset_run_and_a_comm_range_override() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--comm-range"));
 }
 
+#[test]
+fn mrta_run_runs_the_lookahead_on_the_local_engine_only() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let done = |policy: &str| -> u64 {
+        let r = path(dir.path(), &format!("{}.json", policy.replace(':', "-")));
+        let args = ["run", "--engine", "local", "--tasks", "30", "--robots", "4"];
+        ok(&mrta(
+            &[
+                &args[..],
+                &["--seed", "2", "--policy", policy, "--out", s(&r)],
+            ]
+            .concat(),
+        ));
+        let v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&r).expect("result")).expect("json");
+        assert_eq!(v["tasks_total"], 30);
+        v["tasks_done"].as_u64().expect("tasks done")
+    };
+    let expert = done("expert");
+    assert!(done("lookahead") >= expert);
+    assert!(done("lookahead:0") >= expert);
+    let r = path(dir.path(), "swarm.json");
+    let out = mrta(&[
+        "run",
+        "--engine",
+        "swarm",
+        "--policy",
+        "lookahead",
+        "--out",
+        s(&r),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--engine local only"), "{err}");
+    assert!(!r.exists());
+}
+
 const GOOD: &str = r#"{
   "format": "mrta-ct/1",
   "depot": [0.42, 0.17],

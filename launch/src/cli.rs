@@ -293,6 +293,8 @@ pub struct RunArgs {
     pub seed: u64,
     /// Policy: `expert` (BiG-MRTA), `feas-rnd` (random feasible task), an ONNX policy file
     /// (`FILE.onnx`, see docs/policy-contract.md), or a per-robot config (`FILE.json`, see docs/policy.md).
+    /// `lookahead[:K]` is the one-step lookahead over the expert (centralised, --engine local
+    /// only; docs/training.md).
     #[arg(long, default_value = "expert")]
     pub policy: String,
     #[command(flatten)]

@@ -182,9 +182,43 @@ pub fn run_lookahead(
 /// The method name of the lookahead.
 pub const LOOKAHEAD: &str = "lookahead";
 
+/// `lookahead` (8 candidate tasks per decision) or `lookahead:K` (K; 0 = every feasible task).
+pub fn parse_lookahead(policy: &str) -> anyhow::Result<Option<mrta_common::lookahead::Options>> {
+    let mut opts = mrta_common::lookahead::Options::default();
+    if policy == LOOKAHEAD {
+        return Ok(Some(opts));
+    }
+    let Some(k) = policy
+        .strip_prefix(LOOKAHEAD)
+        .and_then(|rest| rest.strip_prefix(':'))
+    else {
+        return Ok(None);
+    };
+    {
+        let k = k.parse().ok();
+        opts.candidates = k.ok_or_else(|| {
+            anyhow::anyhow!(
+                "{policy:?}: expected `lookahead` or `lookahead:K` (K candidate tasks per \
+                 decision, 0 for all)"
+            )
+        })?;
+    }
+    Ok(Some(opts))
+}
+
 /// `mrta run`: everything is checked before anything runs or is written.
 pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
     let scenario = scenario_for(args)?;
+    if let Some(opts) = parse_lookahead(&args.policy)? {
+        anyhow::ensure!(
+            args.engine == Engine::Local,
+            "--policy {}: the lookahead is centralised (it forks the whole system at every \
+             decision); it runs on --engine local only",
+            args.policy
+        );
+        let (result, mut times, _) = run_lookahead(&scenario, &opts, args.seed);
+        return finish(args, &scenario, result, &mut times);
+    }
     let sampling = mrta_policy::Sampling {
         sample: args.sampling.sample,
         epsilon: args.sampling.epsilon,
@@ -235,6 +269,16 @@ pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
             (run.result, times)
         }
     };
+    finish(args, &scenario, result, &mut times)
+}
+
+/// The end of `mrta run`: the viewer page, the result file, the summary.
+fn finish(
+    args: &RunArgs,
+    scenario: &Scenario,
+    result: RunResult,
+    times: &mut [f64],
+) -> anyhow::Result<RunResult> {
     // The viewer is made before anything is written: a run whose page cannot be made leaves
     // no file.
     let page = match &args.view {
@@ -249,10 +293,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
                     .as_ref()
                     .map_or("mrta run".to_string(), |p| p.display().to_string()),
             };
-            Some((
-                path,
-                crate::view::page_for_run(&scenario, &result, &labels)?,
-            ))
+            Some((path, crate::view::page_for_run(scenario, &result, &labels)?))
         }
         None => None,
     };
@@ -279,7 +320,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<RunResult> {
             result.tasks_total,
             100.0 * result.completion_rate,
             result.decisions.len(),
-            median(&mut times) * 1e6,
+            median(times) * 1e6,
         );
         if let Some(path) = &args.out {
             println!("result written to {}", path.display());

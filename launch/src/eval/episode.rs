@@ -43,7 +43,7 @@ impl Method {
     pub fn load(label: &str, policy: &str) -> anyhow::Result<Method> {
         let kind = if policy == EXACT {
             Kind::Exact
-        } else if let Some(opts) = parse_lookahead(policy)? {
+        } else if let Some(opts) = crate::run::parse_lookahead(policy)? {
             Kind::Lookahead(opts)
         } else {
             Kind::Policy(PolicySpec::parse(policy, Sampling::default())?)
@@ -67,30 +67,6 @@ impl Method {
             Kind::Exact | Kind::Lookahead(_) => Ok(()),
         }
     }
-}
-
-/// `lookahead` (8 candidate tasks per decision) or `lookahead:K` (K; 0 = every feasible task).
-fn parse_lookahead(policy: &str) -> anyhow::Result<Option<mrta_common::lookahead::Options>> {
-    let mut opts = mrta_common::lookahead::Options::default();
-    if policy == crate::run::LOOKAHEAD {
-        return Ok(Some(opts));
-    }
-    let Some(k) = policy
-        .strip_prefix(crate::run::LOOKAHEAD)
-        .and_then(|rest| rest.strip_prefix(':'))
-    else {
-        return Ok(None);
-    };
-    {
-        let k = k.parse().ok();
-        opts.candidates = k.ok_or_else(|| {
-            anyhow::anyhow!(
-                "{policy:?}: expected `lookahead` or `lookahead:K` (K candidate tasks per \
-                 decision, 0 for all)"
-            )
-        })?;
-    }
-    Ok(Some(opts))
 }
 
 /// What one finished episode measured.
