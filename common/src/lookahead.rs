@@ -88,17 +88,7 @@ fn continuation(engine: &LocalEngine<'_>, ev: &Event, action: Action) -> usize {
 fn candidates(env: &Env, brain: &RobotBrain, ev: &Event, expert: Action, k: usize) -> Vec<Action> {
     let ws = brain.workspace();
     let mut out = vec![expert];
-    let none = crate::decision::resolve(
-        env,
-        brain.id,
-        &brain.state,
-        &ws.feasible,
-        None,
-        crate::decision::Pending {
-            wait_until: ev.wait_until,
-            release: ev.release_pending,
-        },
-    );
+    let none = brain.resolve(env, ev, None);
     if none != expert {
         out.push(none);
     }

@@ -101,6 +101,12 @@ impl RobotBrain {
         };
         self.ws.prepare(&view);
         let proposal = self.policy.choose(&view, &mut self.ws);
+        self.resolve(env, ev, proposal)
+    }
+
+    /// The SPEC 4 rule's action for `proposal` at event `ev`, on the feasible tasks of the
+    /// last workspace prepared (this event's, after [`RobotBrain::propose`]).
+    pub fn resolve(&self, env: &Env, ev: &Event, proposal: Option<u32>) -> Action {
         let pending = Pending {
             wait_until: ev.wait_until,
             release: ev.release_pending,

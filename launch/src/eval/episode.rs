@@ -113,42 +113,33 @@ pub fn run_episode(
         Kind::Policy(spec) => spec,
         Kind::Exact => {
             if drill {
-                return Err(Failure::Error(
-                    "failure drill (--drill-fail): this episode was made to fail".into(),
-                ));
+                return Err(drilled());
             }
             return run_exact(scenario, seed, exact_time_limit);
         }
         Kind::Lookahead(opts) => {
             if drill {
-                return Err(Failure::Error(
-                    "failure drill (--drill-fail): this episode was made to fail".into(),
-                ));
+                return Err(drilled());
             }
-            let (result, mut times, _) = crate::run::run_lookahead(scenario, opts, seed);
-            let total = result.tasks_total as u64;
-            return Ok(Measured {
-                completion_rate: if total == 0 {
-                    0.0
-                } else {
-                    result.tasks_done as f64 / total as f64
-                },
-                tasks_done: result.tasks_done as u64,
-                tasks_total: total,
-                decisions: result.decisions.len() as u64,
-                decide_s_total: times.iter().sum(),
-                decide_s_median: median(&mut times),
-                episode_s: started.elapsed().as_secs_f64(),
-                bound: None,
-            });
+            // Centralised: the local engine, whatever `engine`.
+            let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                crate::run::run_lookahead(scenario, opts, seed)
+            }));
+            let (result, times, _) = run.map_err(|p| Failure::Error(panic_message(&*p)))?;
+            let (done, total) = (result.tasks_done, result.tasks_total);
+            return Ok(measured(
+                done,
+                total,
+                result.decisions.len(),
+                times,
+                started,
+            ));
         }
     };
-    let (done, total, decisions, mut times) = match engine {
+    let (done, total, decisions, times) = match engine {
         Engine::Local => {
             if drill {
-                return Err(Failure::Error(
-                    "failure drill (--drill-fail): this episode was made to fail".into(),
-                ));
+                return Err(drilled());
             }
             let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 crate::run::run_local_with(scenario, &|s, k| spec.instantiate(s, k), seed, false)
@@ -193,9 +184,20 @@ pub fn run_episode(
             )
         }
     };
+    Ok(measured(done, total, decisions, times, started))
+}
+
+/// What an episode of `decisions` decisions timed `times` measured, `started` when it began.
+fn measured(
+    done: usize,
+    total: usize,
+    decisions: usize,
+    mut times: Vec<f64>,
+    started: Instant,
+) -> Measured {
     let episode_s = started.elapsed().as_secs_f64();
     let decide_s_total = times.iter().sum();
-    Ok(Measured {
+    Measured {
         completion_rate: if total == 0 {
             0.0
         } else {
@@ -208,7 +210,12 @@ pub fn run_episode(
         decide_s_median: median(&mut times),
         episode_s,
         bound: None,
-    })
+    }
+}
+
+/// The failure of the drill (`--drill-fail`).
+fn drilled() -> Failure {
+    Failure::Error("failure drill (--drill-fail): this episode was made to fail".into())
 }
 
 /// The offline optimum of `scenario` (the expert's warm start with run seed `seed`): its
