@@ -162,7 +162,22 @@ fn bad_training_inputs_are_refused_naming_them() {
                 "--teacher",
                 "lookahead",
             ],
-            "--teacher applies to imitation only",
+            "--teacher and --deviations apply to imitation only",
+        ),
+        (
+            vec!["--kind", "direct", "--deviations", "0.25"],
+            "only from another teacher than the expert",
+        ),
+        (
+            vec![
+                "--kind",
+                "direct",
+                "--teacher",
+                "lookahead",
+                "--deviations",
+                "1",
+            ],
+            "must be at least 0 and below 1",
         ),
         (
             vec!["--kind", "direct", "--teacher", "oracle"],

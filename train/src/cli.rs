@@ -82,6 +82,12 @@ pub struct TrainArgs {
     /// [default: expert]
     #[arg(long)]
     pub teacher: Option<crate::data::Teacher>,
+    /// Imitation taught by the lookahead: the share of each batch (0 to below 1) drawn from
+    /// the samples where the teacher's choice is not the expert's (a few percent of all), the
+    /// rest from every sample. A new run only (--resume keeps its own). [default: 0, every
+    /// sample alike]
+    #[arg(long)]
+    pub deviations: Option<f64>,
     /// Training scenarios (seeds 0..N): every decision the teacher makes in each is a sample.
     #[arg(long, default_value_t = 200)]
     pub scenarios: usize,
@@ -164,8 +170,9 @@ pub fn run(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
         Method::Imitation => crate::imitate::drive(args, command),
         Method::Ppo => {
             anyhow::ensure!(
-                args.teacher.is_none(),
-                "--teacher applies to imitation only (PPO learns from its rollouts' rewards)"
+                args.teacher.is_none() && args.deviations.is_none(),
+                "--teacher and --deviations apply to imitation only (PPO learns from its \
+                 rollouts' rewards)"
             );
             crate::ppo::drive(args, command)
         }

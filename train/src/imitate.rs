@@ -130,6 +130,22 @@ pub struct Checkpoint {
     pub teacher: Teacher,
     /// The worlds of the samples, taken in turn (version 3; empty: the configuration's).
     pub cells: Vec<RolloutCell>,
+    /// The share of each batch drawn from the samples where the teacher's choice is not the
+    /// expert's (version 4; 0: every sample drawn uniformly).
+    pub deviations: f64,
+}
+
+/// A version 3 checkpoint: a version 4 one without `deviations` (its batches were uniform).
+#[derive(Serialize, Deserialize)]
+pub(crate) struct CheckpointV3 {
+    pub(crate) _format: String,
+    pub(crate) config: TrainConfig,
+    pub(crate) step: u64,
+    pub(crate) weights: Vec<Vec<f32>>,
+    pub(crate) adam: Adam,
+    pub(crate) curve: Vec<CurvePoint>,
+    pub(crate) teacher: Teacher,
+    pub(crate) cells: Vec<RolloutCell>,
 }
 
 /// A version 2 checkpoint: a version 3 one without `teacher` (its samples were the expert's).
@@ -143,10 +159,12 @@ pub(crate) struct CheckpointV2 {
     pub(crate) curve: Vec<CurvePoint>,
 }
 
-/// Version 3: the checkpoint names its teacher; version 2 files (the hyperparameters have
-/// `mlp_width`) are read as taught by the expert; version 1 files are refused by name (the
-/// binary layout has no room for new fields).
-pub const CHECKPOINT_FORMAT: &str = "mrta-train-checkpoint-3";
+/// Version 4: the checkpoint keeps the share of its batches drawn from the teacher's
+/// deviations; version 3 files (which name their teacher and cells) are read with uniform
+/// batches, version 2 files (the hyperparameters have `mlp_width`) as taught by the expert
+/// too; version 1 files are refused by name (the binary layout has no room for new fields).
+pub const CHECKPOINT_FORMAT: &str = "mrta-train-checkpoint-4";
+const CHECKPOINT_FORMAT_V3: &str = "mrta-train-checkpoint-3";
 const CHECKPOINT_FORMAT_V2: &str = "mrta-train-checkpoint-2";
 
 /// Refuses, by name, a checkpoint of another version of the `current` format (its family:
@@ -173,26 +191,42 @@ impl Checkpoint {
             mrta_common::files::POLICY_FILE_MAX,
             "checkpoint",
         )?;
-        if let Ok((CHECKPOINT_FORMAT_V2, _)) = postcard::take_from_bytes::<String>(&bytes)
-            .as_ref()
-            .map(|(f, r)| (f.as_str(), r))
-        {
-            let c: CheckpointV2 = postcard::from_bytes(&bytes).map_err(|e| {
-                anyhow::anyhow!(
-                    "checkpoint {}: not a {CHECKPOINT_FORMAT_V2} file ({e})",
-                    path.display()
-                )
-            })?;
-            return Ok(Checkpoint {
-                format: CHECKPOINT_FORMAT.to_string(),
-                config: c.config,
-                step: c.step,
-                weights: c.weights,
-                adam: c.adam,
-                curve: c.curve,
-                teacher: Teacher::Expert,
-                cells: Vec::new(),
-            });
+        let format = postcard::take_from_bytes::<String>(&bytes).map(|(f, _)| f);
+        let older = |version: &str, e: postcard::Error| {
+            anyhow::anyhow!("checkpoint {}: not a {version} file ({e})", path.display())
+        };
+        match format.as_deref() {
+            Ok(CHECKPOINT_FORMAT_V2) => {
+                let c: CheckpointV2 =
+                    postcard::from_bytes(&bytes).map_err(|e| older(CHECKPOINT_FORMAT_V2, e))?;
+                return Ok(Checkpoint {
+                    format: CHECKPOINT_FORMAT.to_string(),
+                    config: c.config,
+                    step: c.step,
+                    weights: c.weights,
+                    adam: c.adam,
+                    curve: c.curve,
+                    teacher: Teacher::Expert,
+                    cells: Vec::new(),
+                    deviations: 0.0,
+                });
+            }
+            Ok(CHECKPOINT_FORMAT_V3) => {
+                let c: CheckpointV3 =
+                    postcard::from_bytes(&bytes).map_err(|e| older(CHECKPOINT_FORMAT_V3, e))?;
+                return Ok(Checkpoint {
+                    format: CHECKPOINT_FORMAT.to_string(),
+                    config: c.config,
+                    step: c.step,
+                    weights: c.weights,
+                    adam: c.adam,
+                    curve: c.curve,
+                    teacher: c.teacher,
+                    cells: c.cells,
+                    deviations: 0.0,
+                });
+            }
+            _ => {}
         }
         refuse_other_version(&bytes, path, CHECKPOINT_FORMAT)?;
         let c: Checkpoint = postcard::from_bytes(&bytes).map_err(|e| {
@@ -216,10 +250,26 @@ impl Checkpoint {
     }
 }
 
-/// Who labels the samples, and where.
+/// Refuses a share of batches drawn from the teacher's deviations that cannot be drawn.
+fn check_deviations(teacher: Teacher, deviations: f64) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        (0.0..1.0).contains(&deviations),
+        "--deviations {deviations}: the share of each batch drawn from the teacher's deviations \
+         must be at least 0 and below 1"
+    );
+    anyhow::ensure!(
+        deviations == 0.0 || teacher != Teacher::Expert,
+        "--deviations {deviations}: batches can draw the teacher's deviations only from another \
+         teacher than the expert (the expert never deviates from itself; see --teacher)"
+    );
+    Ok(())
+}
+
+/// Who labels the samples, where, and how often batches draw the teacher's deviations.
 struct Taught {
     teacher: Teacher,
     cells: Vec<RolloutCell>,
+    deviations: f64,
 }
 
 /// An imitation run in progress.
@@ -227,11 +277,15 @@ pub struct Trainer {
     pub config: TrainConfig,
     pub teacher: Teacher,
     pub cells: Vec<RolloutCell>,
+    /// The share of each batch drawn from `differing` (0: none beyond the uniform draws).
+    pub deviations: f64,
     pub net: Net,
     pub adam: Adam,
     pub step: u64,
     pub curve: Vec<CurvePoint>,
     train: Vec<Sample>,
+    /// The training samples where the teacher's choice is not the expert's (indices).
+    differing: Vec<usize>,
     validation: Vec<Sample>,
     /// Loss sum and count since the last curve point.
     pending: (f64, u64),
@@ -347,11 +401,16 @@ impl Trainer {
         config: TrainConfig,
         teacher: Teacher,
         cells: Vec<RolloutCell>,
+        deviations: f64,
     ) -> anyhow::Result<Trainer> {
         let spec = config.spec()?;
         let net = Net::new(spec)?;
         let adam = Adam::new(config.lr, &net.params);
-        let taught = Taught { teacher, cells };
+        let taught = Taught {
+            teacher,
+            cells,
+            deviations,
+        };
         Trainer::with_state(config, taught, net, adam, 0, Vec::new())
     }
 
@@ -368,6 +427,7 @@ impl Trainer {
         let taught = Taught {
             teacher: c.teacher,
             cells: c.cells,
+            deviations: c.deviations,
         };
         Trainer::with_state(c.config, taught, net, c.adam, c.step, c.curve)
     }
@@ -390,7 +450,12 @@ impl Trainer {
              reach the next range)",
             HELD_OUT_SEED - VALIDATION_SEED
         );
-        let Taught { teacher, cells } = taught;
+        let Taught {
+            teacher,
+            cells,
+            deviations,
+        } = taught;
+        check_deviations(teacher, deviations)?;
         let (t, r) = (config.tasks, config.robots);
         let graph = config.task_graph()?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -440,15 +505,26 @@ impl Trainer {
             config.scenarios
         );
         let seconds_before = curve.last().map_or(0.0, |p| p.seconds);
+        let differing: Vec<usize> = (0..train.len())
+            .filter(|&i| train[i].choice != train[i].expert_choice)
+            .collect();
+        anyhow::ensure!(
+            deviations == 0.0 || !differing.is_empty(),
+            "the {teacher} never chose otherwise than the expert on {} training scenarios: no \
+             deviation to draw batches from",
+            config.scenarios
+        );
         Ok(Trainer {
             config,
             teacher,
             cells,
+            deviations,
             net,
             adam,
             step,
             curve,
             train,
+            differing,
             validation,
             pending: (0.0, 0),
             started: Instant::now(),
@@ -464,17 +540,38 @@ impl Trainer {
     }
     /// Training samples where the teacher's choice is not the expert's.
     pub fn differing_samples(&self) -> usize {
-        self.train
-            .iter()
-            .filter(|s| s.choice != s.expert_choice)
-            .count()
+        self.differing.len()
+    }
+
+    /// Training sample `i`.
+    pub fn sample(&self, i: usize) -> &Sample {
+        &self.train[i]
+    }
+
+    /// The training samples of step `step`'s batch: its first `deviations x batch` (rounded)
+    /// drawn from the teacher's deviations, the rest from every sample; a hash of the seed,
+    /// the step and the slot, so a resumed run draws the same batches.
+    pub fn batch_of(&self, step: u64) -> Vec<usize> {
+        let (n, size) = (self.train.len(), self.config.batch);
+        let from_differing = (self.deviations * size as f64).round() as usize;
+        (0..size as u64)
+            .map(|j| {
+                if (j as usize) < from_differing {
+                    let nd = self.differing.len();
+                    self.differing[pick(self.config.seed, step, j, nd)]
+                } else {
+                    pick(self.config.seed, step, j, n)
+                }
+            })
+            .collect()
     }
 
     /// One optimiser step; returns the batch loss.
     pub fn step(&mut self) -> anyhow::Result<f64> {
-        let n = self.train.len();
-        let picked: Vec<&Sample> = (0..self.config.batch as u64)
-            .map(|j| &self.train[pick(self.config.seed, self.step, j, n)])
+        let picked: Vec<&Sample> = self
+            .batch_of(self.step)
+            .into_iter()
+            .map(|i| &self.train[i])
             .collect();
         let b = batch(&picked, self.config.tasks, self.config.robots as usize)?;
         let (l, _, _) = loss(&mut self.net, &b, self.teacher != Teacher::Expert)?;
@@ -559,6 +656,7 @@ impl Trainer {
             curve: self.curve.clone(),
             teacher: self.teacher,
             cells: self.cells.clone(),
+            deviations: self.deviations,
         })
     }
 }
@@ -668,6 +766,14 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                     c.teacher
                 );
             }
+            if let Some(d) = args.deviations.filter(|&d| d != c.deviations) {
+                anyhow::bail!(
+                    "--deviations {d}: checkpoint {} draws {} of each batch from the teacher's \
+                     deviations (a resumed run keeps its batches)",
+                    path.display(),
+                    c.deviations
+                );
+            }
             if !args.cells.is_empty() && args.cells != c.cells {
                 anyhow::bail!(
                     "--cells: checkpoint {} draws its samples from {:?} (a resumed run keeps \
@@ -705,7 +811,10 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 "--teacher {teacher}: an incentive policy is fitted to the expert incentive, \
                  which no other teacher gives (teach a direct or residual policy)"
             );
-            Trainer::new(config, teacher, args.cells.clone())?
+            let deviations = args.deviations.unwrap_or(0.0);
+            // Before the (long) labelling.
+            check_deviations(teacher, deviations)?;
+            Trainer::new(config, teacher, args.cells.clone(), deviations)?
         }
     };
     eprintln!(
@@ -769,8 +878,8 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
     let card = Card {
         name: format!("{}-imitation-{}-{}x{}", c.arch, c.preset, c.tasks, c.robots),
         description: format!(
-            "{} {} policy trained by imitation of {} {} (mrta train, {} steps, batch {}, lr {}, \
-             {} training scenarios)",
+            "{} {} policy trained by imitation of {} {} (mrta train, {} steps, batch {}{}, lr \
+             {}, {} training scenarios)",
             c.arch,
             trainer.net.kind.name(),
             match trainer.teacher {
@@ -788,6 +897,14 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             },
             trainer.step,
             c.batch,
+            if trainer.deviations > 0.0 {
+                format!(
+                    " ({} of it the teacher's deviations from the expert)",
+                    trainer.deviations
+                )
+            } else {
+                String::new()
+            },
             c.lr,
             c.scenarios
         ),

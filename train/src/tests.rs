@@ -255,7 +255,8 @@ pub(crate) mod training {
     #[test]
     fn a_short_run_lowers_the_imitation_loss_and_exports_a_usable_policy() {
         for arch in ["bigcam", "capam"] {
-            let mut t = Trainer::new(config(arch), Teacher::Expert, Vec::new()).expect("trainer");
+            let mut t =
+                Trainer::new(config(arch), Teacher::Expert, Vec::new(), 0.0).expect("trainer");
             let (before, _) = t.training_loss().expect("loss");
             for _ in 0..60 {
                 t.step().expect("step");
@@ -281,12 +282,12 @@ pub(crate) mod training {
     #[test]
     fn resume_continues_the_same_run() {
         let mut straight =
-            Trainer::new(config("capam"), Teacher::Expert, Vec::new()).expect("trainer");
+            Trainer::new(config("capam"), Teacher::Expert, Vec::new(), 0.0).expect("trainer");
         for _ in 0..12 {
             straight.step().expect("step");
         }
         let mut first =
-            Trainer::new(config("capam"), Teacher::Expert, Vec::new()).expect("trainer");
+            Trainer::new(config("capam"), Teacher::Expert, Vec::new(), 0.0).expect("trainer");
         for _ in 0..5 {
             first.step().expect("step");
         }
@@ -321,9 +322,9 @@ pub(crate) mod training {
         let cells: Vec<crate::ppo::RolloutCell> = ["20x3", "capamtd:30x4"]
             .map(|c| c.parse().expect("a cell"))
             .to_vec();
-        let mut t = Trainer::new(config("capam"), teacher, cells.clone()).expect("trainer");
+        let mut t = Trainer::new(config("capam"), teacher, cells.clone(), 0.0).expect("trainer");
         // Half the scenarios are 30-task capamtd worlds: more decisions than at 20x3 alone.
-        let plain = Trainer::new(config("capam"), teacher, Vec::new()).expect("trainer");
+        let plain = Trainer::new(config("capam"), teacher, Vec::new(), 0.0).expect("trainer");
         assert!(t.train_samples() > plain.train_samples());
         t.step().expect("step");
         let dir = tempfile::tempdir().expect("dir");
@@ -349,6 +350,78 @@ pub(crate) mod training {
         let read = Checkpoint::load(&old).expect("a version 2 checkpoint is read");
         assert_eq!((read.teacher, read.cells.len()), (Teacher::Expert, 0));
         assert_eq!((read.step, &read.weights), (c.step, &c.weights));
+        // A version 3 file (no share of deviations) keeps its teacher and cells, uniform batches.
+        let v3 = crate::imitate::CheckpointV3 {
+            _format: "mrta-train-checkpoint-3".into(),
+            config: c.config.clone(),
+            step: c.step,
+            weights: c.weights.clone(),
+            adam: c.adam.clone(),
+            curve: c.curve.clone(),
+            teacher,
+            cells: cells.clone(),
+        };
+        let old = dir.path().join("v3.ckpt");
+        std::fs::write(&old, postcard::to_stdvec(&v3).expect("encode")).expect("write");
+        let read = Checkpoint::load(&old).expect("a version 3 checkpoint is read");
+        assert_eq!((read.teacher, &read.cells), (teacher, &cells));
+        assert_eq!((read.deviations, read.step), (0.0, c.step));
+    }
+
+    #[test]
+    fn batches_draw_their_share_of_the_teachers_deviations_and_a_resumed_run_keeps_it() {
+        let teacher = Teacher::Lookahead { candidates: 0 };
+        let t = Trainer::new(config("capam"), teacher, Vec::new(), 0.5).expect("trainer");
+        let differs = |t: &Trainer, i: usize| {
+            let s = t.sample(i);
+            s.choice != s.expert_choice
+        };
+        let batch = config("capam").batch;
+        let share = t.differing_samples() as f64 / t.train_samples() as f64;
+        assert!(
+            share > 0.0 && share < 0.25,
+            "deviations: {share} of the samples"
+        );
+        for step in 0..20 {
+            let b = t.batch_of(step);
+            assert_eq!(b.len(), batch);
+            // The first half from the deviations, the rest from every sample.
+            assert!(
+                b[..batch / 2].iter().all(|&i| differs(&t, i)),
+                "step {step}"
+            );
+        }
+        let uniform = Trainer::new(config("capam"), teacher, Vec::new(), 0.0).expect("trainer");
+        let drawn: usize = (0..20)
+            .map(|step| {
+                uniform
+                    .batch_of(step)
+                    .iter()
+                    .filter(|&&i| differs(&uniform, i))
+                    .count()
+            })
+            .sum();
+        assert!(
+            (drawn as f64) < 0.35 * (20 * batch) as f64,
+            "uniform batches drew {drawn} deviations of {}",
+            20 * batch
+        );
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("run.ckpt");
+        t.checkpoint()
+            .expect("checkpoint")
+            .save(&path)
+            .expect("save");
+        let resumed = Trainer::resume(Checkpoint::load(&path).expect("load")).expect("resume");
+        assert_eq!(resumed.deviations, 0.5);
+        assert_eq!(resumed.batch_of(7), t.batch_of(7));
+        // The expert never deviates from itself; a share of 1 would leave no uniform draw.
+        for (teacher, share) in [(Teacher::Expert, 0.25), (teacher, 1.0), (teacher, -0.1)] {
+            let e = Trainer::new(config("capam"), teacher, Vec::new(), share)
+                .expect_err("refused")
+                .to_string();
+            assert!(e.contains("deviations"), "{e}");
+        }
     }
 
     #[test]
@@ -410,7 +483,7 @@ pub(crate) mod training {
     fn a_residual_taught_by_the_lookahead_learns_to_favour_the_teachers_choices() {
         for arch in ["bigcam-residual", "bigcam-residual-centred"] {
             let teacher = Teacher::Lookahead { candidates: 0 };
-            let mut t = Trainer::new(config(arch), teacher, Vec::new()).expect("trainer");
+            let mut t = Trainer::new(config(arch), teacher, Vec::new(), 0.0).expect("trainer");
             assert!(
                 t.differing_samples() > 0,
                 "the teacher never left the expert"
@@ -436,7 +509,7 @@ pub(crate) mod training {
             .expect_err("garbage must be refused")
             .to_string();
         assert!(
-            e.contains("bad.ckpt") && e.contains("mrta-train-checkpoint-3"),
+            e.contains("bad.ckpt") && e.contains("mrta-train-checkpoint-4"),
             "{e}"
         );
     }
@@ -453,7 +526,7 @@ pub(crate) mod training {
         assert!(
             e.contains("old.ckpt")
                 && e.contains("\"mrta-train-checkpoint-1\"")
-                && e.contains("this build reads \"mrta-train-checkpoint-3\""),
+                && e.contains("this build reads \"mrta-train-checkpoint-4\""),
             "{e}"
         );
     }

@@ -23,6 +23,7 @@ fn init(arch: &str) -> Checkpoint {
         config,
         teacher: crate::data::Teacher::Expert,
         cells: Vec::new(),
+        deviations: 0.0,
     }
 }
 
@@ -151,6 +152,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
         out: out.clone(),
         resume: None,
         teacher: None,
+        deviations: None,
         scenarios: 1,
         validation: 0,
         eval: 1,
