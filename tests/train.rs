@@ -162,7 +162,11 @@ fn bad_training_inputs_are_refused_naming_them() {
                 "--teacher",
                 "lookahead",
             ],
-            "--teacher and --deviations apply to imitation only",
+            "--teacher, --deviations and --follow apply to imitation only",
+        ),
+        (
+            vec!["--kind", "direct", "--follow", "feas-rnd"],
+            "are labelled by the lookahead",
         ),
         (
             vec!["--kind", "direct", "--deviations", "0.25"],

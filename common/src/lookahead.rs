@@ -181,6 +181,66 @@ pub fn run(
     (episode, stats)
 }
 
+/// The lookahead's labels on the states of another policy's episode (DAgger's data: the
+/// states a learner visits, labelled by its teacher). Every robot decides by its own brain's
+/// policy (`brains`), and at each decision the deciding robot's choices are valued as [`run`]
+/// values them (the expert's action, the rule's action for no task, the K heaviest feasible
+/// tasks, and the followed policy's own action if it is none of those; every robot on the
+/// expert after it): `on_step` sees the engine before the decision is applied, the event, the
+/// deciding robot forked onto the expert (its workspace holds the expert's view of the
+/// decision) and what was tried (`chosen` is the lookahead's choice; the engine applies the
+/// followed policy's, `followed`). No continuation is reused here: the trajectory followed is
+/// not the lookahead's, so every action tried is forked.
+pub fn label_following(
+    env: &Env,
+    opts: &Options,
+    brains: Vec<RobotBrain>,
+    on_step: &mut dyn FnMut(&LocalEngine<'_>, &Event, &RobotBrain, &Step, Action),
+) -> (Episode, Stats) {
+    let mut engine = LocalEngine::new(env, brains);
+    let mut stats = Stats::default();
+    while let Some(ev) = engine.begin_event() {
+        let r = ev.robot as usize;
+        let mut expert_brain = engine.brains[r].fork(env, Box::new(Expert));
+        let expert = expert_brain.propose(env, &ev);
+        let followed = engine.brains[r].propose(env, &ev);
+        let mut actions = candidates(env, &expert_brain, &ev, expert, opts.candidates);
+        if !actions.contains(&followed) {
+            actions.push(followed);
+        }
+        let tried: Vec<Tried> = if actions.len() == 1 {
+            vec![Tried {
+                action: expert,
+                done: 0,
+            }]
+        } else {
+            stats.choices += 1;
+            stats.forks += actions.len() as u64;
+            actions
+                .iter()
+                .map(|&action| Tried {
+                    action,
+                    done: continuation(&engine, &ev, action),
+                })
+                .collect()
+        };
+        let best = tried
+            .iter()
+            .fold(tried[0], |b, t| if t.done > b.done { *t } else { b });
+        let step = Step {
+            expert,
+            chosen: best.action,
+            tried,
+        };
+        stats.decisions += 1;
+        stats.changed += u64::from(step.chosen != step.expert);
+        on_step(&engine, &ev, &expert_brain, &step, followed);
+        engine.finish_event_as(&ev, followed, &mut Quiet);
+    }
+    let (episode, _) = engine.run(&mut Quiet);
+    (episode, stats)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -292,5 +352,59 @@ mod tests {
         let (rest, _) = fork.run(&mut Quiet);
         assert_eq!(rest.decisions[..], whole.decisions[12..]);
         assert_eq!(rest.world.done_at, whole.world.done_at);
+    }
+    #[test]
+    fn labels_on_another_policys_states_follow_that_policy_and_value_its_choices() {
+        use crate::decision::BuiltinPolicy;
+        for seed in 0..3 {
+            let env = env_of(Preset::Bigcam, 20, 4, seed);
+            let brains = |p: BuiltinPolicy| -> Vec<RobotBrain> {
+                (0..env.robots)
+                    .map(|k| RobotBrain::new(&env, k, p.instantiate(seed, k)))
+                    .collect()
+            };
+            // Following the expert: its own episode, and the expert's action at every decision
+            // is valued at what that episode completes.
+            let own = crate::local::run(&env, brains(BuiltinPolicy::Expert), &mut Quiet);
+            let mut choices = 0;
+            let (episode, stats) = label_following(
+                &env,
+                &Options { candidates: 0 },
+                brains(BuiltinPolicy::Expert),
+                &mut |_, _, expert_brain, step, followed| {
+                    assert_eq!(followed, step.expert);
+                    assert!(expert_brain.workspace().open.len() <= env.num_tasks());
+                    if step.tried.len() > 1 {
+                        assert_eq!(step.tried[0].done, own.world.tasks_done(), "{step:?}");
+                        let best = step.tried.iter().map(|t| t.done).max().expect("tried");
+                        let chosen = step.tried.iter().find(|t| t.action == step.chosen);
+                        assert_eq!(chosen.expect("tried").done, best);
+                        choices += 1;
+                    }
+                },
+            );
+            assert!(choices > 0);
+            assert_eq!(episode.decisions, own.decisions, "seed {seed}");
+            assert_eq!(stats.decisions as usize, own.decisions.len());
+            // Following Feas-Rnd: its own episode; its action is always one of those tried,
+            // valued exactly as a fork that takes it and then runs the expert.
+            let rnd = crate::local::run(&env, brains(BuiltinPolicy::FeasRnd), &mut Quiet);
+            let mut checked = 0;
+            let (episode, _) = label_following(
+                &env,
+                &Options { candidates: 2 },
+                brains(BuiltinPolicy::FeasRnd),
+                &mut |engine, ev, _, step, followed| {
+                    let t = step.tried.iter().find(|t| t.action == followed);
+                    let t = t.expect("the followed action is tried");
+                    if step.tried.len() > 1 {
+                        assert_eq!(t.done, continuation(engine, ev, followed));
+                        checked += 1;
+                    }
+                },
+            );
+            assert!(checked > 0);
+            assert_eq!(episode.decisions, rnd.decisions, "seed {seed}");
+        }
     }
 }

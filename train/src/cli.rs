@@ -88,6 +88,13 @@ pub struct TrainArgs {
     /// sample alike]
     #[arg(long)]
     pub deviations: Option<f64>,
+    /// Imitation taught by the lookahead: each training (and validation) scenario also gives
+    /// the decisions of an episode of POLICY (a policy file, typically an earlier run's, or
+    /// a built-in name), labelled by the lookahead in the states POLICY reached (DAgger: the
+    /// learner's own states, which the teacher's episodes never visit). About K + 2 expert
+    /// episodes per decision, as the lookahead. A new run only (--resume keeps its own).
+    #[arg(long, value_name = "POLICY")]
+    pub follow: Option<String>,
     /// Training scenarios (seeds 0..N): every decision the teacher makes in each is a sample.
     #[arg(long, default_value_t = 200)]
     pub scenarios: usize,
@@ -170,9 +177,9 @@ pub fn run(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
         Method::Imitation => crate::imitate::drive(args, command),
         Method::Ppo => {
             anyhow::ensure!(
-                args.teacher.is_none() && args.deviations.is_none(),
-                "--teacher and --deviations apply to imitation only (PPO learns from its \
-                 rollouts' rewards)"
+                args.teacher.is_none() && args.deviations.is_none() && args.follow.is_none(),
+                "--teacher, --deviations and --follow apply to imitation only (PPO learns from \
+                 its rollouts' rewards)"
             );
             crate::ppo::drive(args, command)
         }

@@ -14,10 +14,11 @@ use mrta_common::lookahead::{self, Options};
 use mrta_common::preset::Preset;
 use mrta_common::robot::RobotBrain;
 use mrta_common::scenario::Scenario;
-use mrta_common::world::Action;
+use mrta_common::world::{Action, Event};
 use mrta_policy::contract::{Contract, Input, Kind, Size, TaskGraph};
 use mrta_policy::features::{Features, DROPPED};
 use mrta_policy::td::TdShared;
+use mrta_policy::PolicySpec;
 use serde::{Deserialize, Serialize};
 
 /// One decision: the inputs (in [`Input::ALL`] order, batch 1, flattened) and the targets.
@@ -198,16 +199,23 @@ impl std::str::FromStr for Teacher {
     }
 }
 
+/// One scenario's samples: the lookahead's own episode's, the followed policy's.
+type Labelled = (Vec<Sample>, Vec<Sample>);
+
 /// Every decision `teacher` makes on each scenario, as samples labelled with its choice, in
 /// scenario order (scenarios labelled on up to `threads` threads, each taking the next
-/// scenario not taken; the result does not depend on how many). `progress(done, total)` is
-/// called after each scenario the lookahead labels.
+/// scenario not taken; the result does not depend on how many). With `follow` (the lookahead
+/// only), each scenario also gives the decisions of an episode of that policy, labelled by
+/// the lookahead in the states that policy reached (DAgger), after all the lookahead's own.
+/// `progress(done, total)` is called after each scenario the lookahead labels.
+#[allow(clippy::too_many_arguments)]
 pub fn samples(
     teacher: Teacher,
     scenarios: &[Scenario],
     tasks: usize,
     robots: usize,
     task_graph: TaskGraph,
+    follow: Option<&PolicySpec>,
     threads: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Vec<Sample> {
@@ -215,40 +223,51 @@ pub fn samples(
         Teacher::Expert => return expert_samples(scenarios, tasks, robots, task_graph),
         Teacher::Lookahead { candidates } => candidates as usize,
     };
-    let one = |scenario: &Scenario| -> Vec<Sample> {
+    let one = |scenario: &Scenario| -> (Vec<Sample>, Vec<Sample>) {
         let contract = fixed_contract(Kind::Incentive, tasks, robots, task_graph);
         let mut features = Features::with_capacity(robots, tasks);
         features.share_td(Arc::new(TdShared::default()));
         let env = Env::new(scenario);
-        let mut out = Vec::new();
         let opts = Options { candidates };
-        lookahead::run(&env, &opts, &mut local::Quiet, &mut |engine, ev, step| {
-            let brain = &engine.brains[ev.robot as usize];
-            let ws = brain.workspace();
-            if ws.feasible.is_empty() || !ws.own_row || step.tried.len() < 2 {
-                return;
-            }
-            let view = brain.view(&env, ev.time);
-            let task = |a: Action| match a {
-                Action::Task(i) => Some(i),
-                _ => None,
+        let mut record =
+            |out: &mut Vec<Sample>, brain: &RobotBrain, ev: &Event, step: &lookahead::Step| {
+                let ws = brain.workspace();
+                if ws.feasible.is_empty() || !ws.own_row || step.tried.len() < 2 {
+                    return;
+                }
+                let view = brain.view(&env, ev.time);
+                let task = |a: Action| match a {
+                    Action::Task(i) => Some(i),
+                    _ => None,
+                };
+                let (chosen, expert) = (task(step.chosen), task(step.expert));
+                out.extend(sample_of(
+                    &mut features,
+                    &contract,
+                    &view,
+                    ws,
+                    chosen,
+                    expert,
+                ));
             };
-            let (chosen, expert) = (task(step.chosen), task(step.expert));
-            out.extend(sample_of(
-                &mut features,
-                &contract,
-                &view,
-                ws,
-                chosen,
-                expert,
-            ));
+        let (mut own, mut out) = (Vec::new(), Vec::new());
+        lookahead::run(&env, &opts, &mut local::Quiet, &mut |engine, ev, step| {
+            record(&mut own, &engine.brains[ev.robot as usize], ev, step)
         });
-        out
+        if let Some(spec) = follow {
+            let brains = (0..env.robots)
+                .map(|k| RobotBrain::new(&env, k, spec.instantiate(0, k)))
+                .collect();
+            lookahead::label_following(&env, &opts, brains, &mut |_, ev, expert, step, _| {
+                record(&mut out, expert, ev, step)
+            });
+        }
+        (own, out)
     };
     let threads = threads.clamp(1, scenarios.len().max(1));
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let mut labelled: Vec<(usize, Vec<Sample>)> = std::thread::scope(|scope| {
+    let mut labelled: Vec<(usize, Labelled)> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads)
             .map(|_| {
                 scope.spawn(|| {
@@ -270,7 +289,9 @@ pub fn samples(
             .collect()
     });
     labelled.sort_unstable_by_key(|&(n, _)| n);
-    labelled.into_iter().flat_map(|(_, s)| s).collect()
+    // The lookahead's own episodes' samples, then the followed policy's, each in scenario order.
+    let (own, followed): (Vec<_>, Vec<_>) = labelled.into_iter().map(|(_, s)| s).unzip();
+    own.into_iter().chain(followed).flatten().collect()
 }
 
 /// The scenarios of a data set: `count` of `preset` at `tasks` x `robots`, seeds from `first`.

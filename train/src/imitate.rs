@@ -133,6 +133,9 @@ pub struct Checkpoint {
     /// The share of each batch drawn from the samples where the teacher's choice is not the
     /// expert's (version 4; 0: every sample drawn uniformly).
     pub deviations: f64,
+    /// The policy (`--policy` value) whose episodes' states the lookahead also labelled
+    /// (DAgger; version 4).
+    pub follow: Option<String>,
 }
 
 /// A version 3 checkpoint: a version 4 one without `deviations` (its batches were uniform).
@@ -160,7 +163,7 @@ pub(crate) struct CheckpointV2 {
 }
 
 /// Version 4: the checkpoint keeps the share of its batches drawn from the teacher's
-/// deviations; version 3 files (which name their teacher and cells) are read with uniform
+/// deviations and the policy whose states the teacher labelled too; version 3 files (which name their teacher and cells) are read with uniform
 /// batches, version 2 files (the hyperparameters have `mlp_width`) as taught by the expert
 /// too; version 1 files are refused by name (the binary layout has no room for new fields).
 pub const CHECKPOINT_FORMAT: &str = "mrta-train-checkpoint-4";
@@ -209,6 +212,7 @@ impl Checkpoint {
                     teacher: Teacher::Expert,
                     cells: Vec::new(),
                     deviations: 0.0,
+                    follow: None,
                 });
             }
             Ok(CHECKPOINT_FORMAT_V3) => {
@@ -224,6 +228,7 @@ impl Checkpoint {
                     teacher: c.teacher,
                     cells: c.cells,
                     deviations: 0.0,
+                    follow: None,
                 });
             }
             _ => {}
@@ -250,8 +255,16 @@ impl Checkpoint {
     }
 }
 
-/// Refuses a share of batches drawn from the teacher's deviations that cannot be drawn.
-fn check_deviations(teacher: Teacher, deviations: f64) -> anyhow::Result<()> {
+/// Refuses a share of batches drawn from the teacher's deviations that cannot be drawn, and a
+/// policy to follow without a teacher to label its states.
+fn check_taught(teacher: Teacher, deviations: f64, follow: Option<&str>) -> anyhow::Result<()> {
+    if let Some(policy) = follow {
+        anyhow::ensure!(
+            teacher != Teacher::Expert,
+            "--follow {policy}: the states of another policy's episodes are labelled by the \
+             lookahead (--teacher lookahead[:K]); the expert's labels are its own episodes'"
+        );
+    }
     anyhow::ensure!(
         (0.0..1.0).contains(&deviations),
         "--deviations {deviations}: the share of each batch drawn from the teacher's deviations \
@@ -265,11 +278,13 @@ fn check_deviations(teacher: Teacher, deviations: f64) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Who labels the samples, where, and how often batches draw the teacher's deviations.
+/// Who labels the samples, where, how often batches draw the teacher's deviations, and whose
+/// episodes' states the teacher labels too.
 struct Taught {
     teacher: Teacher,
     cells: Vec<RolloutCell>,
     deviations: f64,
+    follow: Option<String>,
 }
 
 /// An imitation run in progress.
@@ -279,6 +294,8 @@ pub struct Trainer {
     pub cells: Vec<RolloutCell>,
     /// The share of each batch drawn from `differing` (0: none beyond the uniform draws).
     pub deviations: f64,
+    /// The policy whose episodes' states the teacher labelled too (DAgger).
+    pub follow: Option<String>,
     pub net: Net,
     pub adam: Adam,
     pub step: u64,
@@ -402,6 +419,7 @@ impl Trainer {
         teacher: Teacher,
         cells: Vec<RolloutCell>,
         deviations: f64,
+        follow: Option<String>,
     ) -> anyhow::Result<Trainer> {
         let spec = config.spec()?;
         let net = Net::new(spec)?;
@@ -410,6 +428,7 @@ impl Trainer {
             teacher,
             cells,
             deviations,
+            follow,
         };
         Trainer::with_state(config, taught, net, adam, 0, Vec::new())
     }
@@ -428,6 +447,7 @@ impl Trainer {
             teacher: c.teacher,
             cells: c.cells,
             deviations: c.deviations,
+            follow: c.follow,
         };
         Trainer::with_state(c.config, taught, net, c.adam, c.step, c.curve)
     }
@@ -454,8 +474,16 @@ impl Trainer {
             teacher,
             cells,
             deviations,
+            follow,
         } = taught;
-        check_deviations(teacher, deviations)?;
+        check_taught(teacher, deviations, follow.as_deref())?;
+        let followed = match &follow {
+            Some(policy) => Some(
+                mrta_policy::PolicySpec::parse(policy, mrta_policy::Sampling::default())
+                    .map_err(|e| anyhow::anyhow!("--follow {policy}: {e}"))?,
+            ),
+            None => None,
+        };
         let (t, r) = (config.tasks, config.robots);
         let graph = config.task_graph()?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -487,6 +515,7 @@ impl Trainer {
             t,
             r as usize,
             graph,
+            followed.as_ref(),
             threads,
             &show("training"),
         );
@@ -496,6 +525,7 @@ impl Trainer {
             t,
             r as usize,
             graph,
+            followed.as_ref(),
             threads,
             &show("validation"),
         );
@@ -519,6 +549,7 @@ impl Trainer {
             teacher,
             cells,
             deviations,
+            follow,
             net,
             adam,
             step,
@@ -657,6 +688,7 @@ impl Trainer {
             teacher: self.teacher,
             cells: self.cells.clone(),
             deviations: self.deviations,
+            follow: self.follow.clone(),
         })
     }
 }
@@ -766,6 +798,18 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                     c.teacher
                 );
             }
+            if let Some(f) = args
+                .follow
+                .as_ref()
+                .filter(|f| c.follow.as_ref() != Some(*f))
+            {
+                anyhow::bail!(
+                    "--follow {f}: checkpoint {} labelled the states of {} (a resumed run keeps \
+                     them)",
+                    path.display(),
+                    c.follow.as_deref().unwrap_or("no other policy")
+                );
+            }
             if let Some(d) = args.deviations.filter(|&d| d != c.deviations) {
                 anyhow::bail!(
                     "--deviations {d}: checkpoint {} draws {} of each batch from the teacher's \
@@ -813,8 +857,14 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             );
             let deviations = args.deviations.unwrap_or(0.0);
             // Before the (long) labelling.
-            check_deviations(teacher, deviations)?;
-            Trainer::new(config, teacher, args.cells.clone(), deviations)?
+            check_taught(teacher, deviations, args.follow.as_deref())?;
+            Trainer::new(
+                config,
+                teacher,
+                args.cells.clone(),
+                deviations,
+                args.follow.clone(),
+            )?
         }
     };
     eprintln!(
@@ -886,7 +936,14 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 Teacher::Expert => "the expert (BiG-MRTA)".to_string(),
                 Teacher::Lookahead { candidates } => format!(
                     "the one-step lookahead over the expert ({candidates} candidate tasks per \
-                     decision)"
+                     decision){}",
+                    match &trainer.follow {
+                        Some(p) => format!(
+                            ", on its own episodes and on the states of {}'s (DAgger)",
+                            output::card_file(std::path::Path::new(p))
+                        ),
+                        None => String::new(),
+                    }
                 ),
             },
             match (trainer.net.kind, trainer.teacher) {

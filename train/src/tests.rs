@@ -255,8 +255,8 @@ pub(crate) mod training {
     #[test]
     fn a_short_run_lowers_the_imitation_loss_and_exports_a_usable_policy() {
         for arch in ["bigcam", "capam"] {
-            let mut t =
-                Trainer::new(config(arch), Teacher::Expert, Vec::new(), 0.0).expect("trainer");
+            let mut t = Trainer::new(config(arch), Teacher::Expert, Vec::new(), 0.0, None)
+                .expect("trainer");
             let (before, _) = t.training_loss().expect("loss");
             for _ in 0..60 {
                 t.step().expect("step");
@@ -282,12 +282,12 @@ pub(crate) mod training {
     #[test]
     fn resume_continues_the_same_run() {
         let mut straight =
-            Trainer::new(config("capam"), Teacher::Expert, Vec::new(), 0.0).expect("trainer");
+            Trainer::new(config("capam"), Teacher::Expert, Vec::new(), 0.0, None).expect("trainer");
         for _ in 0..12 {
             straight.step().expect("step");
         }
         let mut first =
-            Trainer::new(config("capam"), Teacher::Expert, Vec::new(), 0.0).expect("trainer");
+            Trainer::new(config("capam"), Teacher::Expert, Vec::new(), 0.0, None).expect("trainer");
         for _ in 0..5 {
             first.step().expect("step");
         }
@@ -322,9 +322,10 @@ pub(crate) mod training {
         let cells: Vec<crate::ppo::RolloutCell> = ["20x3", "capamtd:30x4"]
             .map(|c| c.parse().expect("a cell"))
             .to_vec();
-        let mut t = Trainer::new(config("capam"), teacher, cells.clone(), 0.0).expect("trainer");
+        let mut t =
+            Trainer::new(config("capam"), teacher, cells.clone(), 0.0, None).expect("trainer");
         // Half the scenarios are 30-task capamtd worlds: more decisions than at 20x3 alone.
-        let plain = Trainer::new(config("capam"), teacher, Vec::new(), 0.0).expect("trainer");
+        let plain = Trainer::new(config("capam"), teacher, Vec::new(), 0.0, None).expect("trainer");
         assert!(t.train_samples() > plain.train_samples());
         t.step().expect("step");
         let dir = tempfile::tempdir().expect("dir");
@@ -369,9 +370,58 @@ pub(crate) mod training {
     }
 
     #[test]
+    fn a_run_that_follows_another_policy_adds_its_states_labelled_by_the_lookahead() {
+        let teacher = Teacher::Lookahead { candidates: 2 };
+        let own = Trainer::new(config("capam"), teacher, Vec::new(), 0.0, None).expect("trainer");
+        let follow = Some("feas-rnd".to_string());
+        let t = Trainer::new(config("capam"), teacher, Vec::new(), 0.0, follow.clone())
+            .expect("trainer");
+        // The lookahead's own episodes first (the same samples), then Feas-Rnd's states.
+        assert!(t.train_samples() > own.train_samples());
+        for i in 0..own.train_samples() {
+            assert_eq!(t.sample(i).inputs, own.sample(i).inputs, "sample {i}");
+        }
+        // Feas-Rnd strays from the expert far more than the lookahead does: its states are
+        // labelled, by the lookahead, away from the expert's choice more often.
+        let share = |t: &Trainer, from: usize| {
+            let n = t.train_samples() - from;
+            let d = (from..t.train_samples())
+                .filter(|&i| t.sample(i).choice != t.sample(i).expert_choice)
+                .count();
+            (d, n)
+        };
+        let (d, n) = share(&t, own.train_samples());
+        assert!(n > 0 && d > 0, "{d} of {n}");
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("run.ckpt");
+        t.checkpoint()
+            .expect("checkpoint")
+            .save(&path)
+            .expect("save");
+        let back = Checkpoint::load(&path).expect("load");
+        assert_eq!(back.follow, follow);
+        let resumed = Trainer::resume(back).expect("resume");
+        assert_eq!(resumed.train_samples(), t.train_samples());
+        let e = Trainer::new(config("capam"), Teacher::Expert, Vec::new(), 0.0, follow)
+            .expect_err("the expert labels its own episodes only")
+            .to_string();
+        assert!(e.contains("--follow feas-rnd"), "{e}");
+        let e = Trainer::new(
+            config("capam"),
+            teacher,
+            Vec::new(),
+            0.0,
+            Some("no-such.onnx".into()),
+        )
+        .expect_err("a missing file")
+        .to_string();
+        assert!(e.contains("no-such.onnx"), "{e}");
+    }
+
+    #[test]
     fn batches_draw_their_share_of_the_teachers_deviations_and_a_resumed_run_keeps_it() {
         let teacher = Teacher::Lookahead { candidates: 0 };
-        let t = Trainer::new(config("capam"), teacher, Vec::new(), 0.5).expect("trainer");
+        let t = Trainer::new(config("capam"), teacher, Vec::new(), 0.5, None).expect("trainer");
         let differs = |t: &Trainer, i: usize| {
             let s = t.sample(i);
             s.choice != s.expert_choice
@@ -391,7 +441,8 @@ pub(crate) mod training {
                 "step {step}"
             );
         }
-        let uniform = Trainer::new(config("capam"), teacher, Vec::new(), 0.0).expect("trainer");
+        let uniform =
+            Trainer::new(config("capam"), teacher, Vec::new(), 0.0, None).expect("trainer");
         let drawn: usize = (0..20)
             .map(|step| {
                 uniform
@@ -417,7 +468,7 @@ pub(crate) mod training {
         assert_eq!(resumed.batch_of(7), t.batch_of(7));
         // The expert never deviates from itself; a share of 1 would leave no uniform draw.
         for (teacher, share) in [(Teacher::Expert, 0.25), (teacher, 1.0), (teacher, -0.1)] {
-            let e = Trainer::new(config("capam"), teacher, Vec::new(), share)
+            let e = Trainer::new(config("capam"), teacher, Vec::new(), share, None)
                 .expect_err("refused")
                 .to_string();
             assert!(e.contains("deviations"), "{e}");
@@ -436,6 +487,7 @@ pub(crate) mod training {
             20,
             3,
             TaskGraph::Feature,
+            None,
             1,
             &|_, _| {},
         );
@@ -445,6 +497,7 @@ pub(crate) mod training {
             20,
             3,
             TaskGraph::Feature,
+            None,
             2,
             &|_, _| {},
         );
@@ -468,6 +521,7 @@ pub(crate) mod training {
             20,
             3,
             TaskGraph::Feature,
+            None,
             1,
             &|_, _| {},
         );
@@ -483,7 +537,8 @@ pub(crate) mod training {
     fn a_residual_taught_by_the_lookahead_learns_to_favour_the_teachers_choices() {
         for arch in ["bigcam-residual", "bigcam-residual-centred"] {
             let teacher = Teacher::Lookahead { candidates: 0 };
-            let mut t = Trainer::new(config(arch), teacher, Vec::new(), 0.0).expect("trainer");
+            let mut t =
+                Trainer::new(config(arch), teacher, Vec::new(), 0.0, None).expect("trainer");
             assert!(
                 t.differing_samples() > 0,
                 "the teacher never left the expert"

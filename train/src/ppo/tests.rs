@@ -24,6 +24,7 @@ fn init(arch: &str) -> Checkpoint {
         teacher: crate::data::Teacher::Expert,
         cells: Vec::new(),
         deviations: 0.0,
+        follow: None,
     }
 }
 
@@ -153,6 +154,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
         resume: None,
         teacher: None,
         deviations: None,
+        follow: None,
         scenarios: 1,
         validation: 0,
         eval: 1,
