@@ -114,6 +114,45 @@ fn candidates(env: &Env, brain: &RobotBrain, ev: &Event, expert: Action, k: usiz
     out
 }
 
+/// The decision among `actions` (the expert's first), each valued by `value(n, action)`: the
+/// tasks its continuation completes, and whether that took a fork. The first of the most, so
+/// the expert's action unless another completes more; a single action is not valued. Counts
+/// the decision, the choice, the forks and a change in `stats`.
+fn decide(
+    expert: Action,
+    actions: &[Action],
+    stats: &mut Stats,
+    mut value: impl FnMut(usize, Action) -> (usize, bool),
+) -> Step {
+    let tried: Vec<Tried> = if actions.len() == 1 {
+        vec![Tried {
+            action: expert,
+            done: 0,
+        }]
+    } else {
+        stats.choices += 1;
+        actions
+            .iter()
+            .enumerate()
+            .map(|(n, &action)| {
+                let (done, forked) = value(n, action);
+                stats.forks += u64::from(forked);
+                Tried { action, done }
+            })
+            .collect()
+    };
+    let best = tried
+        .iter()
+        .fold(tried[0], |b, t| if t.done > b.done { *t } else { b });
+    stats.decisions += 1;
+    stats.changed += u64::from(best.action != expert);
+    Step {
+        expert,
+        chosen: best.action,
+        tried,
+    }
+}
+
 /// Runs an episode by the lookahead. `on_step` sees the engine before each decision is
 /// applied (the deciding robot's brain holds the expert's workspace of that decision), the
 /// event and what was tried; `observer` times each whole decision, lookahead included.
@@ -134,46 +173,17 @@ pub fn run(
         let r = ev.robot as usize;
         let expert = engine.brains[r].propose(env, &ev);
         let actions = candidates(env, &engine.brains[r], &ev, expert, opts.candidates);
-        let tried: Vec<Tried> = if actions.len() == 1 {
-            vec![Tried {
-                action: expert,
-                done: 0,
-            }]
-        } else {
-            stats.choices += 1;
-            actions
-                .iter()
-                .enumerate()
-                .map(|(n, &action)| {
-                    let done = match following {
-                        Some(done) if n == 0 => {
-                            debug_assert_eq!(done, continuation(&engine, &ev, action));
-                            done
-                        }
-                        _ => {
-                            stats.forks += 1;
-                            continuation(&engine, &ev, action)
-                        }
-                    };
-                    Tried { action, done }
-                })
-                .collect()
-        };
-        // The first of the most: the expert's action unless another completes more.
-        let best = tried
-            .iter()
-            .fold(tried[0], |b, t| if t.done > b.done { *t } else { b });
-        if tried.len() > 1 {
-            following = Some(best.done);
+        let step = decide(expert, &actions, &mut stats, |n, action| match following {
+            Some(done) if n == 0 => {
+                debug_assert_eq!(done, continuation(&engine, &ev, action));
+                (done, false)
+            }
+            _ => (continuation(&engine, &ev, action), true),
+        });
+        if step.tried.len() > 1 {
+            following = step.tried.iter().map(|t| t.done).max();
         }
-        let step = Step {
-            expert,
-            chosen: best.action,
-            tried,
-        };
         observer.decision_finished();
-        stats.decisions += 1;
-        stats.changed += u64::from(step.chosen != step.expert);
         on_step(&engine, &ev, &step);
         engine.finish_event_as(&ev, step.chosen, observer);
     }
@@ -208,32 +218,9 @@ pub fn label_following(
         if !actions.contains(&followed) {
             actions.push(followed);
         }
-        let tried: Vec<Tried> = if actions.len() == 1 {
-            vec![Tried {
-                action: expert,
-                done: 0,
-            }]
-        } else {
-            stats.choices += 1;
-            stats.forks += actions.len() as u64;
-            actions
-                .iter()
-                .map(|&action| Tried {
-                    action,
-                    done: continuation(&engine, &ev, action),
-                })
-                .collect()
-        };
-        let best = tried
-            .iter()
-            .fold(tried[0], |b, t| if t.done > b.done { *t } else { b });
-        let step = Step {
-            expert,
-            chosen: best.action,
-            tried,
-        };
-        stats.decisions += 1;
-        stats.changed += u64::from(step.chosen != step.expert);
+        let step = decide(expert, &actions, &mut stats, |_, action| {
+            (continuation(&engine, &ev, action), true)
+        });
         on_step(&engine, &ev, &expert_brain, &step, followed);
         engine.finish_event_as(&ev, followed, &mut Quiet);
     }
@@ -259,6 +246,7 @@ mod tests {
             let expert = crate::local::run(&env, expert_brains(&env), &mut Quiet);
             let mut last_best = 0;
             let mut checked = 0;
+            let mut changed = 0;
             let (episode, stats) = run(
                 &env,
                 &Options { candidates: 0 },
@@ -275,6 +263,7 @@ mod tests {
                         assert_eq!(chosen.expect("the chosen action was tried").done, best);
                         if step.chosen != step.expert {
                             assert!(best > step.tried[0].done);
+                            changed += 1;
                         }
                         last_best = best;
                         checked += 1;
@@ -286,6 +275,9 @@ mod tests {
             assert!(episode.world.tasks_done() >= expert.world.tasks_done());
             gained += episode.world.tasks_done() - expert.world.tasks_done();
             assert_eq!(stats.decisions as usize, episode.decisions.len());
+            assert_eq!((stats.choices, stats.changed), (checked, changed));
+            // Every action tried but the followed trajectory's (its expert action) is a fork.
+            assert!(stats.forks >= stats.choices && stats.forks > 0);
         }
         // On these worlds the lookahead finds better plans than the expert's.
         assert!(gained > 0, "the lookahead gained nothing on six worlds");
@@ -386,6 +378,9 @@ mod tests {
             assert!(choices > 0);
             assert_eq!(episode.decisions, own.decisions, "seed {seed}");
             assert_eq!(stats.decisions as usize, own.decisions.len());
+            // No continuation is reused: at least two forks per choice.
+            assert_eq!(stats.choices, choices);
+            assert!(stats.forks >= 2 * stats.choices);
             // Following Feas-Rnd: its own episode; its action is always one of those tried,
             // valued exactly as a fork that takes it and then runs the expert.
             let rnd = crate::local::run(&env, brains(BuiltinPolicy::FeasRnd), &mut Quiet);

@@ -151,6 +151,40 @@ pub(crate) struct CheckpointV3 {
     pub(crate) cells: Vec<RolloutCell>,
 }
 
+/// A version 2 file is a version 3 one taught by the expert, on the configuration's world.
+impl From<CheckpointV2> for CheckpointV3 {
+    fn from(c: CheckpointV2) -> Self {
+        CheckpointV3 {
+            _format: c._format,
+            config: c.config,
+            step: c.step,
+            weights: c.weights,
+            adam: c.adam,
+            curve: c.curve,
+            teacher: Teacher::Expert,
+            cells: Vec::new(),
+        }
+    }
+}
+
+/// A version 3 file is a version 4 one with uniform batches on the teacher's own episodes.
+impl From<CheckpointV3> for Checkpoint {
+    fn from(c: CheckpointV3) -> Self {
+        Checkpoint {
+            format: CHECKPOINT_FORMAT.to_string(),
+            config: c.config,
+            step: c.step,
+            weights: c.weights,
+            adam: c.adam,
+            curve: c.curve,
+            teacher: c.teacher,
+            cells: c.cells,
+            deviations: 0.0,
+            follow: None,
+        }
+    }
+}
+
 /// A version 2 checkpoint: a version 3 one without `teacher` (its samples were the expert's).
 #[derive(Serialize, Deserialize)]
 pub(crate) struct CheckpointV2 {
@@ -202,34 +236,12 @@ impl Checkpoint {
             Ok(CHECKPOINT_FORMAT_V2) => {
                 let c: CheckpointV2 =
                     postcard::from_bytes(&bytes).map_err(|e| older(CHECKPOINT_FORMAT_V2, e))?;
-                return Ok(Checkpoint {
-                    format: CHECKPOINT_FORMAT.to_string(),
-                    config: c.config,
-                    step: c.step,
-                    weights: c.weights,
-                    adam: c.adam,
-                    curve: c.curve,
-                    teacher: Teacher::Expert,
-                    cells: Vec::new(),
-                    deviations: 0.0,
-                    follow: None,
-                });
+                return Ok(CheckpointV3::from(c).into());
             }
             Ok(CHECKPOINT_FORMAT_V3) => {
                 let c: CheckpointV3 =
                     postcard::from_bytes(&bytes).map_err(|e| older(CHECKPOINT_FORMAT_V3, e))?;
-                return Ok(Checkpoint {
-                    format: CHECKPOINT_FORMAT.to_string(),
-                    config: c.config,
-                    step: c.step,
-                    weights: c.weights,
-                    adam: c.adam,
-                    curve: c.curve,
-                    teacher: c.teacher,
-                    cells: c.cells,
-                    deviations: 0.0,
-                    follow: None,
-                });
+                return Ok(c.into());
             }
             _ => {}
         }
