@@ -138,7 +138,8 @@ pub struct Checkpoint {
     pub follow: Option<String>,
 }
 
-/// A version 3 checkpoint: a version 4 one without `deviations` (its batches were uniform).
+/// A version 3 checkpoint: a version 4 one without `deviations` and `follow` (uniform batches
+/// on the teacher's own episodes). The old formats mirror their binary layouts field by field.
 #[derive(Serialize, Deserialize)]
 pub(crate) struct CheckpointV3 {
     pub(crate) _format: String,
