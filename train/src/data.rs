@@ -250,7 +250,7 @@ pub fn samples(
                     expert,
                 ));
             };
-        let (mut own, mut out) = (Vec::new(), Vec::new());
+        let (mut own, mut followed) = (Vec::new(), Vec::new());
         lookahead::run(&env, &opts, &mut local::Quiet, &mut |engine, ev, step| {
             record(&mut own, &engine.brains[ev.robot as usize], ev, step)
         });
@@ -259,10 +259,10 @@ pub fn samples(
                 .map(|k| RobotBrain::new(&env, k, spec.instantiate(0, k)))
                 .collect();
             lookahead::label_following(&env, &opts, brains, &mut |_, ev, expert, step, _| {
-                record(&mut out, expert, ev, step)
+                record(&mut followed, expert, ev, step)
             });
         }
-        (own, out)
+        (own, followed)
     };
     let threads = threads.clamp(1, scenarios.len().max(1));
     let next = AtomicUsize::new(0);
