@@ -36,6 +36,33 @@ impl Default for Options {
     }
 }
 
+/// `lookahead:` followed by something that is not a count of candidates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BadCount;
+
+/// The method's name: `lookahead`, or `lookahead:K`.
+pub const NAME: &str = "lookahead";
+
+impl Options {
+    /// `lookahead` (the default candidates) or `lookahead:K` (K; 0 = every feasible task);
+    /// `Ok(None)` for any other name, an error for `lookahead:` without a count.
+    pub fn parse(name: &str) -> Result<Option<Options>, BadCount> {
+        if name == NAME {
+            return Ok(Some(Options::default()));
+        }
+        match name
+            .strip_prefix(NAME)
+            .and_then(|rest| rest.strip_prefix(':'))
+        {
+            Some(k) => k
+                .parse()
+                .map(|candidates| Some(Options { candidates }))
+                .map_err(|_| BadCount),
+            None => Ok(None),
+        }
+    }
+}
+
 /// One action tried at a decision and the tasks its continuation completes.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Tried {

@@ -180,30 +180,16 @@ pub fn run_lookahead(
 }
 
 /// The method name of the lookahead.
-pub const LOOKAHEAD: &str = "lookahead";
+pub const LOOKAHEAD: &str = mrta_common::lookahead::NAME;
 
 /// `lookahead` (8 candidate tasks per decision) or `lookahead:K` (K; 0 = every feasible task).
 pub fn parse_lookahead(policy: &str) -> anyhow::Result<Option<mrta_common::lookahead::Options>> {
-    let mut opts = mrta_common::lookahead::Options::default();
-    if policy == LOOKAHEAD {
-        return Ok(Some(opts));
-    }
-    let Some(k) = policy
-        .strip_prefix(LOOKAHEAD)
-        .and_then(|rest| rest.strip_prefix(':'))
-    else {
-        return Ok(None);
-    };
-    {
-        let k = k.parse().ok();
-        opts.candidates = k.ok_or_else(|| {
-            anyhow::anyhow!(
-                "{policy:?}: expected `lookahead` or `lookahead:K` (K candidate tasks per \
-                 decision, 0 for all)"
-            )
-        })?;
-    }
-    Ok(Some(opts))
+    mrta_common::lookahead::Options::parse(policy).map_err(|_| {
+        anyhow::anyhow!(
+            "{policy:?}: expected `lookahead` or `lookahead:K` (K candidate tasks per \
+             decision, 0 for all)"
+        )
+    })
 }
 
 /// `mrta run`: everything is checked before anything runs or is written.

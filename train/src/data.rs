@@ -37,6 +37,13 @@ pub struct Sample {
     pub expert_choice: u32,
 }
 
+impl Sample {
+    /// Whether the teacher's choice is not the expert's.
+    pub fn deviates(&self) -> bool {
+        self.choice != self.expert_choice
+    }
+}
+
 /// A policy that decides exactly as the expert and records each decision's sample.
 pub struct Recorder {
     contract: Contract,
@@ -184,17 +191,14 @@ impl std::str::FromStr for Teacher {
                  decision) or `lookahead:K` (K, 0 for all)"
             )
         };
-        match s {
-            "expert" => Ok(Teacher::Expert),
-            "lookahead" => Ok(Teacher::Lookahead {
-                candidates: Options::default().candidates as u32,
+        if s == "expert" {
+            return Ok(Teacher::Expert);
+        }
+        match Options::parse(s) {
+            Ok(Some(opts)) => Ok(Teacher::Lookahead {
+                candidates: u32::try_from(opts.candidates).map_err(|_| bad())?,
             }),
-            _ => {
-                let k = s.strip_prefix("lookahead:").ok_or_else(bad)?;
-                Ok(Teacher::Lookahead {
-                    candidates: k.parse().map_err(|_| bad())?,
-                })
-            }
+            _ => Err(bad()),
         }
     }
 }
@@ -386,7 +390,7 @@ pub fn batch(samples: &[&Sample], t: usize, r: usize) -> candle_core::Result<Bat
     let (mut raise, mut lower) = (vec![0f32; b * t], vec![0f32; b * t]);
     let mut differs = vec![0f32; b];
     for (k, s) in samples.iter().enumerate() {
-        if s.choice == s.expert_choice {
+        if !s.deviates() {
             continue;
         }
         differs[k] = 1.0;

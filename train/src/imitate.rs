@@ -198,9 +198,10 @@ pub(crate) struct CheckpointV2 {
 }
 
 /// Version 4: the checkpoint keeps the share of its batches drawn from the teacher's
-/// deviations and the policy whose states the teacher labelled too; version 3 files (which name their teacher and cells) are read with uniform
-/// batches, version 2 files (the hyperparameters have `mlp_width`) as taught by the expert
-/// too; version 1 files are refused by name (the binary layout has no room for new fields).
+/// deviations and the policy whose states the teacher labelled too; version 3 files (which
+/// name their teacher and cells) are read with uniform batches and no followed policy,
+/// version 2 files (the hyperparameters have `mlp_width`) as taught by the expert too;
+/// version 1 files are refused by name (the binary layout has no room for new fields).
 pub const CHECKPOINT_FORMAT: &str = "mrta-train-checkpoint-4";
 const CHECKPOINT_FORMAT_V3: &str = "mrta-train-checkpoint-3";
 const CHECKPOINT_FORMAT_V2: &str = "mrta-train-checkpoint-2";
@@ -548,9 +549,7 @@ impl Trainer {
             config.scenarios
         );
         let seconds_before = curve.last().map_or(0.0, |p| p.seconds);
-        let differing: Vec<usize> = (0..train.len())
-            .filter(|&i| train[i].choice != train[i].expert_choice)
-            .collect();
+        let differing: Vec<usize> = (0..train.len()).filter(|&i| train[i].deviates()).collect();
         anyhow::ensure!(
             deviations == 0.0 || !differing.is_empty(),
             "the {teacher} never chose otherwise than the expert on {} training scenarios: no \
