@@ -568,6 +568,37 @@ fn a_hung_robot_that_wakes_up_takes_no_part_and_exits() {
     );
 }
 
+/// A robot whose liveliness token reaches the world before its Bye (through a router the two
+/// travel apart; the drill withdraws the token, then says Bye half a second later) is not
+/// taken for gone without its report: the run succeeds with every robot's report and the
+/// expert's decision log. (Before the fix the world settled such a robot on its token, ended,
+/// refused the late Bye and failed for want of its report: CI, stop 27.)
+#[test]
+fn a_bye_that_comes_after_the_token_is_gone_still_counts() {
+    let scenario = Preset::Bigcam.generate(30, 4, 8);
+    let tag = "late-bye";
+    let run_id = unique_run_id(tag);
+    let port = free_port().expect("port");
+    let opts = SwarmOptions {
+        late_bye: Some(1),
+        ..options(&run_id, port)
+    };
+    let run = run_swarm(&scenario, "expert", 8, &opts)
+        .unwrap_or_else(|e| panic!("{tag}: the run succeeds: {e:#}"));
+    assert!(
+        run.stats.robots.iter().all(Option::is_some),
+        "{tag}: every robot's measurements came with its Bye"
+    );
+    assert!(run.result.failures.is_empty(), "{:?}", run.result.failures);
+    let (local, _) = mrta_launch::run::run_local(&scenario, BuiltinPolicy::Expert, 8);
+    assert_same_log(&run.result.decisions, &local.decisions, tag);
+    assert_eq!(
+        processes_with(&run_id),
+        Vec::<u32>::new(),
+        "{tag}: processes left"
+    );
+}
+
 /// Kills at exact points of the protocol (the world holds event N and the launcher SIGKILLs its
 /// decider before its choice, or a holder the decider waits for): the decider's failure comes
 /// just before decision N (its event is taken back), a holder's just before N + 1 (the world

@@ -62,6 +62,9 @@ pub struct SwarmOptions {
     /// `stop_robot_at` stopped gets SIGCONT instead: it wakes up in a run that went on
     /// without it, and the world fences it (tells it to stop).
     pub wake_failed: bool,
+    /// Failure drill for tests: this robot withdraws its liveliness token before it sends its
+    /// Bye (robot-node `--drill-late-bye`).
+    pub late_bye: Option<u32>,
     /// ONNX policies: greedy or drawn (`--sample`, `--epsilon`), passed to every robot-node.
     pub sampling: Sampling,
     /// The run's message limit in bytes [default: `wire::message_limit` of the scenario].
@@ -87,6 +90,7 @@ impl Default for SwarmOptions {
             kill_at_hold: None,
             at_hold: None,
             wake_failed: false,
+            late_bye: None,
             sampling: Sampling::default(),
             max_message_size: None,
             zenoh: ZenohArgs::default(),
@@ -365,6 +369,7 @@ impl Launch {
                 epsilon: self.opts.sampling.epsilon,
             },
             td_cache: Some(self.dir.join("td")),
+            drill_late_bye: self.opts.late_bye == Some(k),
         };
         let (mut cmd, program) = match &self.opts.robot_program {
             Some(p) => (self.command(p, None, args.to_args()), p),

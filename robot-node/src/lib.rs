@@ -75,6 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let handshake = Handshake {
         scenario: sha256_hex(scenario.to_json().as_bytes()),
         seed: args.run.seed,
+        late_bye: args.drill_late_bye,
     };
     net::runtime()?.block_on(serve(node, keys, seal, config, timeout, handshake))
 }
@@ -171,6 +172,9 @@ struct Shared {
     /// The largest message sent, in bytes.
     largest: u64,
     over: bool,
+    /// `--drill-late-bye`: the Bye waits here for the main task, which withdraws the
+    /// liveliness token first.
+    late_bye: Option<Option<Msg>>,
 }
 
 struct Links {
@@ -256,8 +260,13 @@ fn on_message(
                 fallbacks: brain.policy_fallbacks(),
                 stats,
             };
-            if let Err(e) = links.seal.send(&links.session, &links.world, &bye) {
-                warn!(robot = me, "{e:#}");
+            match &mut s.late_bye {
+                Some(held) => *held = Some(bye),
+                None => {
+                    if let Err(e) = links.seal.send(&links.session, &links.world, &bye) {
+                        warn!(robot = me, "{e:#}");
+                    }
+                }
             }
         }
         let _ = signals.send(Signal::Stopped(error));
@@ -270,6 +279,8 @@ pub struct Handshake {
     /// SHA-256 of the robot's scenario (canonical JSON).
     pub scenario: String,
     pub seed: u64,
+    /// The drill `--drill-late-bye`: the token goes before the Bye.
+    pub late_bye: bool,
 }
 
 /// This robot fails as its scenario schedules (SPEC 7.3): a real crash, SIGKILL to itself:
@@ -321,6 +332,7 @@ pub async fn serve(
         refused: 0,
         largest: 0,
         over: false,
+        late_bye: handshake.late_bye.then_some(None),
     }));
     let (tx, mut rx) = mpsc::unbounded_channel();
     // The robot's own key: the world and its peers send to it.
@@ -351,7 +363,7 @@ pub async fn serve(
         .await?;
     // Subscribed: the token says when this robot leaves, the sealed Hello that it is ready
     // (a token carries no tag, so anyone could declare one).
-    let _token = net.declare_alive(&keys.robot_alive(me)).await?;
+    let token = net.declare_alive(&keys.robot_alive(me)).await?;
     let hello = Msg::Hello {
         robot: me,
         policy: shared
@@ -422,12 +434,30 @@ pub async fn serve(
             }
         }
     };
-    if let Ok(mut s) = shared.lock() {
-        s.over = true;
+    let late_bye = match shared.lock() {
+        Ok(mut s) => {
+            s.over = true;
+            s.late_bye.take().flatten()
+        }
+        Err(_) => None,
+    };
+    if let Some(bye) = late_bye {
+        // The drill: the world sees this robot's token go, then its Bye.
+        if let Err(e) = token.undeclare().await {
+            warn!(robot = me, "cannot withdraw the liveliness token: {e}");
+        }
+        tokio::time::sleep(LATE_BYE).await;
+        if let Err(e) = links.seal.send(&net.session, &links.world, &bye) {
+            warn!(robot = me, "{e:#}");
+        }
     }
     net.close(timeout).await;
     result
 }
+
+/// How long `--drill-late-bye` holds the Bye after withdrawing the token: long enough for the
+/// world to see the token go first on one host.
+const LATE_BYE: Duration = Duration::from_millis(500);
 
 #[cfg(all(test, target_os = "linux"))]
 mod tests {

@@ -213,6 +213,10 @@ pub struct RobotArgs {
     /// its run folder). Without it each robot computes its own.
     #[arg(long, value_name = "DIR")]
     pub td_cache: Option<PathBuf>,
+    /// Failure drill for tests: after the world's Stop, withdraw the liveliness token first
+    /// and send the Bye half a second later (the order a router may deliver them in).
+    #[arg(long, hide = true)]
+    pub drill_late_bye: bool,
 }
 
 /// How an ONNX policy acts: greedily, or drawing from its distribution. `mrta run` and every
@@ -259,6 +263,9 @@ impl RobotArgs {
         out.extend(self.sampling.to_args());
         if let Some(dir) = &self.td_cache {
             out.extend(["--td-cache".to_string(), dir.display().to_string()]);
+        }
+        if self.drill_late_bye {
+            out.push("--drill-late-bye".to_string());
         }
         out
     }
@@ -336,6 +343,7 @@ mod tests {
                     epsilon: 0.2,
                 },
                 td_cache: sample.then(|| PathBuf::from("run/td")),
+                drill_late_bye: sample,
             };
             match parse("robot", r.to_args()) {
                 Both::Robot(back) => assert_eq!(back, r),

@@ -373,6 +373,11 @@ impl Links {
                 let more = s.referee.robot_lost(k, &mut s.out);
                 self.dispatch(s, more);
             }
+            // A robot's token may reach the world before its Bye (through a router they travel
+            // apart): it is settled by its Bye, or the wait for the reports runs out.
+            Phase::Stopping if !up && s.reports[k as usize].is_none() => {
+                debug!("robot {k}'s token is gone before its Bye: waiting for the Bye");
+            }
             Phase::Stopping if !up => self.settle(s, k),
             _ => debug!("liveliness of robot {k}: {up}"),
         }
