@@ -15,7 +15,7 @@
 //! It is not a decentralised method: the forks see the true world and every robot's knowledge.
 //! Its cost is one episode of the expert per candidate per decision.
 
-use crate::decision::{expert_edge, Expert, Policy};
+use crate::decision::{expert_edge, is_home, Expert, Policy};
 use crate::env::Env;
 use crate::local::{Episode, LocalEngine, Observer, Quiet};
 use crate::robot::RobotBrain;
@@ -28,11 +28,19 @@ pub struct Options {
     /// incentive (0: all of them). The expert's own action and the SPEC 4 rule's action for
     /// no task are tried as well.
     pub candidates: usize,
+    /// Whether a robot at home with a feasible task may wait (or retire) where the expert
+    /// takes a task: false (`lookahead-busy`) tries the rule's action for no task only when
+    /// the robot is away from home (a return to the depot), so the lookahead never teaches a
+    /// wait at home the expert would not make.
+    pub home_waits: bool,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Options { candidates: 8 }
+        Options {
+            candidates: 8,
+            home_waits: true,
+        }
     }
 }
 
@@ -43,23 +51,37 @@ pub struct BadCount;
 /// The method's name: `lookahead`, or `lookahead:K`.
 pub const NAME: &str = "lookahead";
 
+/// The name of the lookahead without waits at home ([`Options::home_waits`] false):
+/// `lookahead-busy`, or `lookahead-busy:K`.
+pub const BUSY: &str = "lookahead-busy";
+
 impl Options {
-    /// `lookahead` (the default candidates) or `lookahead:K` (K; 0 = every feasible task);
-    /// `Ok(None)` for any other name, an error for `lookahead:` without a count.
+    /// `lookahead` (the default candidates) or `lookahead:K` (K; 0 = every feasible task), the
+    /// same with `lookahead-busy`; `Ok(None)` for any other name, an error for a name and `:`
+    /// without a count.
     pub fn parse(name: &str) -> Result<Option<Options>, BadCount> {
-        if name == NAME {
-            return Ok(Some(Options::default()));
-        }
-        match name
-            .strip_prefix(NAME)
-            .and_then(|rest| rest.strip_prefix(':'))
-        {
-            Some(k) => k
-                .parse()
-                .map(|candidates| Some(Options { candidates }))
-                .map_err(|_| BadCount),
-            None => Ok(None),
-        }
+        let (rest, home_waits) = if let Some(rest) = name.strip_prefix(BUSY) {
+            (rest, false)
+        } else if let Some(rest) = name.strip_prefix(NAME) {
+            (rest, true)
+        } else {
+            return Ok(None);
+        };
+        let candidates = match rest.strip_prefix(':') {
+            None if rest.is_empty() => Options::default().candidates,
+            None => return Ok(None),
+            Some(k) => k.parse().map_err(|_| BadCount)?,
+        };
+        Ok(Some(Options {
+            candidates,
+            home_waits,
+        }))
+    }
+
+    /// The name [`Options::parse`] reads back.
+    pub fn name(&self) -> String {
+        let base = if self.home_waits { NAME } else { BUSY };
+        format!("{base}:{}", self.candidates)
     }
 }
 
@@ -111,14 +133,23 @@ fn continuation(engine: &LocalEngine<'_>, ev: &Event, action: Action) -> usize {
 }
 
 /// The actions decision `ev` tries, the expert's (`expert`) first: then the rule's action for
-/// no task, then the feasible tasks by the robot's own expert incentive, heaviest first.
-fn candidates(env: &Env, brain: &RobotBrain, ev: &Event, expert: Action, k: usize) -> Vec<Action> {
+/// no task (unless `opts.home_waits` is false and the robot is home with a feasible task),
+/// then the feasible tasks by the robot's own expert incentive, heaviest first.
+fn candidates(
+    env: &Env,
+    brain: &RobotBrain,
+    ev: &Event,
+    expert: Action,
+    opts: &Options,
+) -> Vec<Action> {
     let ws = brain.workspace();
     let mut out = vec![expert];
     let none = brain.resolve(env, ev, None);
-    if none != expert {
+    let idle_at_home = !ws.feasible.is_empty() && is_home(env, ev.robot, &brain.state);
+    if none != expert && (opts.home_waits || !idle_at_home) {
         out.push(none);
     }
+    let k = opts.candidates;
     let mut tasks: Vec<(f64, u32)> = match ws.rows.first() {
         Some(row) if ws.own_row => ws
             .feasible
@@ -199,7 +230,7 @@ pub fn run(
         observer.decision_started();
         let r = ev.robot as usize;
         let expert = engine.brains[r].propose(env, &ev);
-        let actions = candidates(env, &engine.brains[r], &ev, expert, opts.candidates);
+        let actions = candidates(env, &engine.brains[r], &ev, expert, opts);
         let step = decide(expert, &actions, &mut stats, |n, action| match following {
             Some(done) if n == 0 => {
                 debug_assert_eq!(done, continuation(&engine, &ev, action));
@@ -241,7 +272,7 @@ pub fn label_following(
         let mut expert_brain = engine.brains[r].fork(env, Box::new(Expert));
         let expert = expert_brain.propose(env, &ev);
         let followed = engine.brains[r].propose(env, &ev);
-        let mut actions = candidates(env, &expert_brain, &ev, expert, opts.candidates);
+        let mut actions = candidates(env, &expert_brain, &ev, expert, opts);
         if !actions.contains(&followed) {
             actions.push(followed);
         }
@@ -276,7 +307,10 @@ mod tests {
             let mut changed = 0;
             let (episode, stats) = run(
                 &env,
-                &Options { candidates: 0 },
+                &Options {
+                    candidates: 0,
+                    ..Options::default()
+                },
                 &mut Quiet,
                 &mut |_, _, step| {
                     if step.tried.len() > 1 {
@@ -310,6 +344,67 @@ mod tests {
         assert!(gained > 0, "the lookahead gained nothing on six worlds");
     }
 
+    /// `lookahead-busy` never tries a wait or retirement at home while a task is feasible,
+    /// unless it is the expert's own action, and still never completes fewer tasks than the
+    /// expert; the plain lookahead tries such waits on the same worlds (so the option is what
+    /// keeps them out).
+    #[test]
+    fn the_busy_lookahead_tries_no_wait_at_home_the_expert_would_not_make() {
+        let idle = |a: Action| matches!(a, Action::Wait { .. } | Action::Retire);
+        let (mut plain_waits, mut busy_choices) = (0, 0);
+        for seed in 0..4 {
+            let env = env_of(Preset::Bigcam, 24, 6, seed);
+            let expert = crate::local::run(&env, expert_brains(&env), &mut Quiet);
+            for home_waits in [true, false] {
+                let opts = Options {
+                    candidates: 3,
+                    home_waits,
+                };
+                let (episode, _) = run(&env, &opts, &mut Quiet, &mut |engine, ev, step| {
+                    let brain = &engine.brains[ev.robot as usize];
+                    let at_home = !brain.workspace().feasible.is_empty()
+                        && is_home(&env, ev.robot, &brain.state);
+                    let waits = step.tried[1..]
+                        .iter()
+                        .filter(|t| at_home && idle(t.action))
+                        .count();
+                    if home_waits {
+                        plain_waits += waits;
+                    } else {
+                        assert_eq!(waits, 0, "seed {seed}: {step:?}");
+                        busy_choices += usize::from(step.tried.len() > 1);
+                    }
+                });
+                assert!(episode.world.tasks_done() >= expert.world.tasks_done());
+            }
+        }
+        assert!(
+            plain_waits > 0,
+            "the plain lookahead never tried a wait at home"
+        );
+        assert!(busy_choices > 0);
+    }
+
+    #[test]
+    fn lookahead_names_parse_and_print_back() {
+        for (name, candidates, home_waits) in [
+            ("lookahead", 8, true),
+            ("lookahead:0", 0, true),
+            ("lookahead-busy", 8, false),
+            ("lookahead-busy:4", 4, false),
+        ] {
+            let opts = Options::parse(name).expect("parses").expect("a lookahead");
+            assert_eq!((opts.candidates, opts.home_waits), (candidates, home_waits));
+            assert_eq!(Options::parse(&opts.name()), Ok(Some(opts)));
+        }
+        for other in ["expert", "lookaheads", "lookahead-busyx", "look"] {
+            assert_eq!(Options::parse(other), Ok(None), "{other}");
+        }
+        for bad in ["lookahead:", "lookahead:x", "lookahead-busy:-1"] {
+            assert_eq!(Options::parse(bad), Err(BadCount), "{bad}");
+        }
+    }
+
     #[test]
     fn on_a_world_with_releases_failures_and_a_comm_range_the_lookahead_stays_exact() {
         for seed in 0..3 {
@@ -334,7 +429,10 @@ mod tests {
             let mut last_best = None;
             let (episode, _) = run(
                 &env,
-                &Options { candidates: 0 },
+                &Options {
+                    candidates: 0,
+                    ..Options::default()
+                },
                 &mut Quiet,
                 &mut |_, _, step| {
                     if step.tried.len() > 1 {
@@ -388,7 +486,10 @@ mod tests {
             let mut choices = 0;
             let (episode, stats) = label_following(
                 &env,
-                &Options { candidates: 0 },
+                &Options {
+                    candidates: 0,
+                    ..Options::default()
+                },
                 brains(BuiltinPolicy::Expert),
                 &mut |_, _, expert_brain, step, followed| {
                     assert_eq!(followed, step.expert);
@@ -414,7 +515,10 @@ mod tests {
             let mut checked = 0;
             let (episode, _) = label_following(
                 &env,
-                &Options { candidates: 2 },
+                &Options {
+                    candidates: 2,
+                    ..Options::default()
+                },
                 brains(BuiltinPolicy::FeasRnd),
                 &mut |engine, ev, _, step, followed| {
                     let t = step.tried.iter().find(|t| t.action == followed);

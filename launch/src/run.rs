@@ -182,12 +182,14 @@ pub fn run_lookahead(
 /// The method name of the lookahead.
 pub const LOOKAHEAD: &str = mrta_common::lookahead::NAME;
 
-/// `lookahead` (8 candidate tasks per decision) or `lookahead:K` (K; 0 = every feasible task).
+/// `lookahead` (8 candidate tasks per decision) or `lookahead:K` (K; 0 = every feasible task),
+/// and the same as `lookahead-busy` (no waits at home where the expert takes a task).
 pub fn parse_lookahead(policy: &str) -> anyhow::Result<Option<mrta_common::lookahead::Options>> {
     mrta_common::lookahead::Options::parse(policy).map_err(|_| {
         anyhow::anyhow!(
             "{policy:?}: expected `lookahead` or `lookahead:K` (K candidate tasks per \
-             decision, 0 for all)"
+             decision, 0 for all), or the same as `lookahead-busy` (no waits at home where the \
+             expert takes a task)"
         )
     })
 }

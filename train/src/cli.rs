@@ -77,8 +77,9 @@ pub struct TrainArgs {
     pub resume: Option<PathBuf>,
     /// Imitation: who labels the samples: `expert`, or `lookahead[:K]`, the one-step lookahead
     /// over the expert (K candidate tasks per decision, default 8, 0 all; never fewer tasks
-    /// than the expert, typically more; about 0.1 s per 50x6 episode, 1.4 s per 100x12). A new
-    /// imitation run of a direct or residual policy only (--resume keeps its own).
+    /// than the expert, typically more; about 0.1 s per 50x6 episode, 1.4 s per 100x12), or
+    /// `lookahead-busy[:K]`, the same without trying a wait at home where the expert takes a
+    /// task. A new imitation run of a direct or residual policy only (--resume keeps its own).
     /// [default: expert]
     #[arg(long)]
     pub teacher: Option<crate::data::Teacher>,

@@ -170,13 +170,35 @@ pub enum Teacher {
     /// tried per decision, 0 all), on its own episodes: a teacher that never completes fewer
     /// tasks than the expert (4-6 points more at 50x6..100x12, measured).
     Lookahead { candidates: u32 },
+    /// The same lookahead without waits at home where the expert takes a task
+    /// (`lookahead-busy:K`, `Options::home_waits` false): it never teaches a robot at home with
+    /// a feasible task to wait or retire unless the expert does.
+    LookaheadBusy { candidates: u32 },
+}
+
+impl Teacher {
+    /// The lookahead's options; `None` for the expert.
+    pub fn lookahead(self) -> Option<Options> {
+        let (candidates, home_waits) = match self {
+            Teacher::Expert => return None,
+            Teacher::Lookahead { candidates } => (candidates, true),
+            Teacher::LookaheadBusy { candidates } => (candidates, false),
+        };
+        Some(Options {
+            candidates: candidates as usize,
+            home_waits,
+        })
+    }
 }
 
 impl std::fmt::Display for Teacher {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Teacher::Expert => write!(f, "expert"),
-            Teacher::Lookahead { candidates } => write!(f, "lookahead:{candidates}"),
+            lookahead => match lookahead.lookahead() {
+                Some(opts) => write!(f, "{}", opts.name()),
+                None => unreachable!("only the expert has no lookahead"),
+            },
         }
     }
 }
@@ -188,16 +210,21 @@ impl std::str::FromStr for Teacher {
         let bad = || {
             format!(
                 "unknown teacher {s:?}; expected `expert`, `lookahead` (8 candidate tasks per \
-                 decision) or `lookahead:K` (K, 0 for all)"
+                 decision), `lookahead:K` (K, 0 for all), or `lookahead-busy[:K]` (no waits at \
+                 home where the expert takes a task)"
             )
         };
         if s == "expert" {
             return Ok(Teacher::Expert);
         }
         match Options::parse(s) {
-            Ok(Some(opts)) => Ok(Teacher::Lookahead {
-                candidates: u32::try_from(opts.candidates).map_err(|_| bad())?,
-            }),
+            Ok(Some(opts)) => {
+                let candidates = u32::try_from(opts.candidates).map_err(|_| bad())?;
+                Ok(match opts.home_waits {
+                    true => Teacher::Lookahead { candidates },
+                    false => Teacher::LookaheadBusy { candidates },
+                })
+            }
             _ => Err(bad()),
         }
     }
@@ -223,16 +250,14 @@ pub fn samples(
     threads: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Vec<Sample> {
-    let candidates = match teacher {
-        Teacher::Expert => return expert_samples(scenarios, tasks, robots, task_graph),
-        Teacher::Lookahead { candidates } => candidates as usize,
+    let Some(opts) = teacher.lookahead() else {
+        return expert_samples(scenarios, tasks, robots, task_graph);
     };
     let one = |scenario: &Scenario| -> (Vec<Sample>, Vec<Sample>) {
         let contract = fixed_contract(Kind::Incentive, tasks, robots, task_graph);
         let mut features = Features::with_capacity(robots, tasks);
         features.share_td(Arc::new(TdShared::default()));
         let env = Env::new(scenario);
-        let opts = Options { candidates };
         let mut record =
             |out: &mut Vec<Sample>, brain: &RobotBrain, ev: &Event, step: &lookahead::Step| {
                 let ws = brain.workspace();

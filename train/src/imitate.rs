@@ -946,17 +946,23 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             trainer.net.kind.name(),
             match trainer.teacher {
                 Teacher::Expert => "the expert (BiG-MRTA)".to_string(),
-                Teacher::Lookahead { candidates } => format!(
-                    "the one-step lookahead over the expert ({candidates} candidate tasks per \
-                     decision){}",
-                    match &trainer.follow {
-                        Some(p) => format!(
-                            ", on its own episodes and on the states of {}'s (DAgger)",
-                            output::card_file(std::path::Path::new(p))
-                        ),
-                        None => String::new(),
-                    }
-                ),
+                Teacher::Lookahead { candidates } | Teacher::LookaheadBusy { candidates } =>
+                    format!(
+                        "the one-step lookahead over the expert ({candidates} candidate tasks per \
+                     decision{}){}",
+                        match trainer.teacher {
+                            Teacher::LookaheadBusy { .. } =>
+                                ", no waits at home the expert would not make",
+                            _ => "",
+                        },
+                        match &trainer.follow {
+                            Some(p) => format!(
+                                ", on its own episodes and on the states of {}'s (DAgger)",
+                                output::card_file(std::path::Path::new(p))
+                            ),
+                            None => String::new(),
+                        }
+                    ),
             },
             match (trainer.net.kind, trainer.teacher) {
                 (Kind::Incentive, _) => "incentive weights",

@@ -316,6 +316,34 @@ pub(crate) mod training {
         assert_eq!(straight.adam.m, resumed.adam.m);
     }
 
+    /// Every teacher prints as the name `--teacher` reads back and survives a checkpoint; the
+    /// busy lookahead is a new variant after the old ones, so older checkpoints decode as before.
+    #[test]
+    fn teachers_round_trip_by_name_and_in_checkpoints() {
+        for teacher in [
+            Teacher::Expert,
+            Teacher::Lookahead { candidates: 4 },
+            Teacher::LookaheadBusy { candidates: 0 },
+        ] {
+            let name = teacher.to_string();
+            assert_eq!(name.parse::<Teacher>(), Ok(teacher), "{name}");
+            let bytes = postcard::to_stdvec(&teacher).expect("encode");
+            let back: Teacher = postcard::from_bytes(&bytes).expect("decode");
+            assert_eq!(back, teacher);
+        }
+        assert_eq!(
+            "lookahead-busy:4".parse::<Teacher>(),
+            Ok(Teacher::LookaheadBusy { candidates: 4 })
+        );
+        let old = postcard::to_stdvec(&Teacher::Lookahead { candidates: 4 }).expect("encode");
+        assert_eq!(
+            old,
+            [1, 4],
+            "the format-3/4 encoding of the lookahead teacher"
+        );
+        assert!("lookahead-busy:x".parse::<Teacher>().is_err());
+    }
+
     #[test]
     fn a_run_taught_by_the_lookahead_across_cells_resumes_with_both_and_a_version_2_file_is_read() {
         let teacher = Teacher::Lookahead { candidates: 4 };
