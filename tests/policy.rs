@@ -446,3 +446,35 @@ fn sizes_beyond_the_bounds_are_refused() {
         "{msg}"
     );
 }
+
+/// Every shipped file (policies/*.onnx) loads, has a row in policies/README.md, and its model
+/// card names files relative to the repository: no path of the machine that trained it
+/// (issue 19), with the file's own name printed first (the one `inspect` is given).
+#[test]
+fn every_shipped_policy_loads_is_listed_and_its_card_holds_no_machine_path() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies");
+    let readme = std::fs::read_to_string(dir.join("README.md")).expect("policies/README.md");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .expect("policies/")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "onnx"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 10, "{files:?}");
+    for path in files {
+        let name = path.file_name().and_then(|n| n.to_str()).expect("utf-8");
+        assert!(
+            readme.contains(&format!("| `{name}` |")),
+            "{name} has no row in policies/README.md"
+        );
+        let text = mrta_policy::tools::inspect(&path).expect("a shipped file loads");
+        let card = text.lines().skip(1).collect::<Vec<_>>().join("\n");
+        for machine in ["/work/", "/tmp/", "/home/", "/root/"] {
+            assert!(
+                !card.contains(machine),
+                "{name}: {machine} in its card:\n{card}"
+            );
+        }
+    }
+}
