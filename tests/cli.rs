@@ -150,6 +150,13 @@ fn mrta_run_runs_the_lookahead_on_the_local_engine_only() {
     let expert = done("expert");
     assert!(done("lookahead") >= expert);
     assert!(done("lookahead:0") >= expert);
+    assert!(done("lookahead-busy:2") >= expert);
+    let busy = std::fs::read(path(dir.path(), "lookahead-busy-2.json")).expect("result");
+    let busy: serde_json::Value = serde_json::from_slice(&busy).expect("json");
+    assert_eq!(
+        busy["produced_by"]["policies"][0], "lookahead-busy",
+        "{busy}"
+    );
     let r = path(dir.path(), "swarm.json");
     let out = mrta(&[
         "run",

@@ -174,7 +174,11 @@ pub fn run_lookahead(
     let mut progress = Progress::default();
     let (episode, stats) =
         mrta_common::lookahead::run(&env, opts, &mut progress, &mut |_, _, _| {});
-    let policies = vec![LOOKAHEAD.to_string(); env.robots as usize];
+    let name = match opts.home_waits {
+        true => LOOKAHEAD,
+        false => mrta_common::lookahead::BUSY,
+    };
+    let policies = vec![name.to_string(); env.robots as usize];
     let produced_by = Provenance::new(Engine::Local.name(), policies, seed, scenario);
     (episode.result(produced_by), progress.timer.seconds, stats)
 }
