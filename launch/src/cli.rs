@@ -294,7 +294,8 @@ pub struct RunArgs {
     /// Policy: `expert` (BiG-MRTA), `feas-rnd` (random feasible task), an ONNX policy file
     /// (`FILE.onnx`, see docs/policy-contract.md), or a per-robot config (`FILE.json`, see docs/policy.md).
     /// `lookahead[:K]` is the one-step lookahead over the expert (centralised, --engine local
-    /// only; docs/training.md).
+    /// only; docs/training.md), `lookahead-busy[:K]` the same without waits at home where the
+    /// expert takes a task.
     #[arg(long, default_value = "expert")]
     pub policy: String,
     #[command(flatten)]

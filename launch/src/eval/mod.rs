@@ -87,7 +87,8 @@ pub struct EvalArgs {
     /// most 25 tasks only, and adds the optimality gap of every method to the report.
     /// `lookahead[:K]` is the one-step lookahead over the expert (centralised, on the local
     /// engine whatever --engine: each decision forks the whole system per candidate action,
-    /// K candidate tasks, default 8, 0 all, and runs the expert to the end; docs/training.md).
+    /// K candidate tasks, default 8, 0 all, and runs the expert to the end; docs/training.md);
+    /// `lookahead-busy[:K]` the same without waits at home where the expert takes a task.
     #[arg(long, default_value = "expert,feas-rnd")]
     pub methods: String,
     /// Time limit of method `exact` per scenario, seconds (one thread per solve; --jobs
