@@ -78,10 +78,18 @@ impl Options {
         }))
     }
 
+    /// The method's name without the count: [`NAME`] or [`BUSY`].
+    pub fn method(&self) -> &'static str {
+        if self.home_waits {
+            NAME
+        } else {
+            BUSY
+        }
+    }
+
     /// The name [`Options::parse`] reads back.
     pub fn name(&self) -> String {
-        let base = if self.home_waits { NAME } else { BUSY };
-        format!("{base}:{}", self.candidates)
+        format!("{}:{}", self.method(), self.candidates)
     }
 }
 

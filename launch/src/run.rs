@@ -174,17 +174,10 @@ pub fn run_lookahead(
     let mut progress = Progress::default();
     let (episode, stats) =
         mrta_common::lookahead::run(&env, opts, &mut progress, &mut |_, _, _| {});
-    let name = match opts.home_waits {
-        true => LOOKAHEAD,
-        false => mrta_common::lookahead::BUSY,
-    };
-    let policies = vec![name.to_string(); env.robots as usize];
+    let policies = vec![opts.method().to_string(); env.robots as usize];
     let produced_by = Provenance::new(Engine::Local.name(), policies, seed, scenario);
     (episode.result(produced_by), progress.timer.seconds, stats)
 }
-
-/// The method name of the lookahead.
-pub const LOOKAHEAD: &str = mrta_common::lookahead::NAME;
 
 /// `lookahead` (8 candidate tasks per decision) or `lookahead:K` (K; 0 = every feasible task),
 /// and the same as `lookahead-busy` (no waits at home where the expert takes a task).

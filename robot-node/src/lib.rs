@@ -75,9 +75,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let handshake = Handshake {
         scenario: sha256_hex(scenario.to_json().as_bytes()),
         seed: args.run.seed,
-        late_bye: args.drill_late_bye,
     };
-    net::runtime()?.block_on(serve(node, keys, seal, config, timeout, handshake))
+    net::runtime()?.block_on(serve(
+        node,
+        keys,
+        seal,
+        config,
+        timeout,
+        handshake,
+        args.drill_late_bye,
+    ))
 }
 
 /// Gives the memory freed by loading the policy back to the system before zenoh starts. The
@@ -279,8 +286,6 @@ pub struct Handshake {
     /// SHA-256 of the robot's scenario (canonical JSON).
     pub scenario: String,
     pub seed: u64,
-    /// The drill `--drill-late-bye`: the token goes before the Bye.
-    pub late_bye: bool,
 }
 
 /// This robot fails as its scenario schedules (SPEC 7.3): a real crash, SIGKILL to itself:
@@ -304,6 +309,7 @@ fn crash(me: u32) -> ! {
 /// The robot over zenoh until the world says Stop. The work happens in the subscription's
 /// callback; this task only watches: a robot blocked on a promised message with no progress
 /// for a whole `timeout` fails with what it waits for, and so does the loss of the world-sim.
+/// With `late_bye` (the drill `--drill-late-bye`) the token is withdrawn before the Bye.
 pub async fn serve(
     node: Node,
     keys: Keys,
@@ -311,6 +317,7 @@ pub async fn serve(
     config: zenoh::Config,
     timeout: Duration,
     handshake: Handshake,
+    late_bye: bool,
 ) -> anyhow::Result<()> {
     let me = node.id();
     let m = node.brain().know.robots.len() as u32;
@@ -332,7 +339,7 @@ pub async fn serve(
         refused: 0,
         largest: 0,
         over: false,
-        late_bye: handshake.late_bye.then_some(None),
+        late_bye: late_bye.then_some(None),
     }));
     let (tx, mut rx) = mpsc::unbounded_channel();
     // The robot's own key: the world and its peers send to it.

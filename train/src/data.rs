@@ -193,12 +193,9 @@ impl Teacher {
 
 impl std::fmt::Display for Teacher {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Teacher::Expert => write!(f, "expert"),
-            lookahead => match lookahead.lookahead() {
-                Some(opts) => write!(f, "{}", opts.name()),
-                None => unreachable!("only the expert has no lookahead"),
-            },
+        match self.lookahead() {
+            None => write!(f, "expert"),
+            Some(opts) => write!(f, "{}", opts.name()),
         }
     }
 }

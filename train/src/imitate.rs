@@ -944,25 +944,23 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
              {}, {} training scenarios)",
             c.arch,
             trainer.net.kind.name(),
-            match trainer.teacher {
-                Teacher::Expert => "the expert (BiG-MRTA)".to_string(),
-                Teacher::Lookahead { candidates } | Teacher::LookaheadBusy { candidates } =>
-                    format!(
-                        "the one-step lookahead over the expert ({candidates} candidate tasks per \
-                     decision{}){}",
-                        match trainer.teacher {
-                            Teacher::LookaheadBusy { .. } =>
-                                ", no waits at home the expert would not make",
-                            _ => "",
-                        },
-                        match &trainer.follow {
-                            Some(p) => format!(
-                                ", on its own episodes and on the states of {}'s (DAgger)",
-                                output::card_file(std::path::Path::new(p))
-                            ),
-                            None => String::new(),
-                        }
-                    ),
+            match trainer.teacher.lookahead() {
+                None => "the expert (BiG-MRTA)".to_string(),
+                Some(opts) => format!(
+                    "the one-step lookahead over the expert ({} candidate tasks per decision{}){}",
+                    opts.candidates,
+                    match opts.home_waits {
+                        true => "",
+                        false => ", no waits at home the expert would not make",
+                    },
+                    match &trainer.follow {
+                        Some(p) => format!(
+                            ", on its own episodes and on the states of {}'s (DAgger)",
+                            output::card_file(std::path::Path::new(p))
+                        ),
+                        None => String::new(),
+                    }
+                ),
             },
             match (trainer.net.kind, trainer.teacher) {
                 (Kind::Incentive, _) => "incentive weights",
