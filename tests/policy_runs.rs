@@ -567,8 +567,11 @@ fn a_resized_file_is_the_same_network_at_other_sizes() {
     ));
     let same = dir.path().join("same.onnx");
     let dynamic = dir.path().join("dynamic.onnx");
-    mrta_policy::tools::resize(&shipped, Size::Fixed(50), Size::Fixed(6), &same).expect("resize");
-    mrta_policy::tools::resize(&shipped, Size::Dynamic, Size::Dynamic, &dynamic).expect("resize");
+    let resize = |t, r, out: &std::path::Path| {
+        mrta_policy::tools::resize(&shipped, Some(t), Some(r), None, out).expect("resize")
+    };
+    resize(Size::Fixed(50), Size::Fixed(6), &same);
+    resize(Size::Dynamic, Size::Dynamic, &dynamic);
     // At its own size the resized file decides as the shipped one, decision for decision.
     let env = small_env(Preset::Bigcam, 60, 6, 11);
     assert_eq!(log_of(&env, &same), log_of(&env, &shipped));
@@ -599,7 +602,7 @@ fn a_resized_file_is_the_same_network_at_other_sizes() {
         "{}/../policies/expert-incentive-bigcam.onnx",
         env!("CARGO_MANIFEST_DIR")
     ));
-    let err = mrta_policy::tools::resize(&expert, Size::Dynamic, Size::Dynamic, &same)
+    let err = mrta_policy::tools::resize(&expert, None, Some(Size::Dynamic), None, &same)
         .expect_err("no learned architecture");
     assert!(format!("{err:#}").contains("mrta.arch"), "{err:#}");
 }
@@ -705,4 +708,98 @@ fn an_untrained_residual_file_decides_as_the_expert() {
     )
     .expect_err("no log_factor_std");
     assert!(format!("{err}").contains("log_factor_std"), "{err}");
+}
+
+/// `capam-busy` (ours): the shipped CapAM PPO weights written again under the busy
+/// architecture never wait at home where they could serve. In worlds of at most 50 tasks
+/// (every open task is fed to the 50-task crop) a wait, which SPEC 4 makes of "no task" at
+/// home while some task is feasible, never happens, where the plain file waits; returns to the
+/// depot (the same "no task" entry away from home) still happen; and outside home states it
+/// decides as the plain file (its first decision that differs is a wait of the plain one).
+#[test]
+fn a_busy_capam_never_waits_at_home_where_it_could_serve() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let shipped = std::path::PathBuf::from(format!(
+        "{}/../policies/capam-ppo-50x6.onnx",
+        env!("CARGO_MANIFEST_DIR")
+    ));
+    let busy = dir.path().join("busy.onnx");
+    let said = mrta_policy::tools::resize(&shipped, None, None, Some(Arch::CapAmBusy), &busy)
+        .expect("resize");
+    assert!(said.contains("capam-busy"), "{said}");
+    let (m, _) = mrta_policy::tools::read_model(&busy).expect("onnx");
+    let t = mrta_policy::tools::trained_weights(&m).expect("trained");
+    assert_eq!(t.spec.arch, Arch::CapAmBusy);
+    let card = |k: &str| {
+        t.metadata
+            .iter()
+            .rev()
+            .find(|(key, _)| key == k)
+            .map(|(_, v)| v.clone())
+    };
+    assert_eq!(
+        card("mrta.name").as_deref(),
+        Some("busy"),
+        "named after the new file"
+    );
+    let said = card("mrta.description").unwrap_or_default();
+    assert!(said.contains("run as capam-busy"), "{said}");
+    let from = card("mrta.resized_from").unwrap_or_default();
+    assert!(
+        from.contains("capam-ppo-50x6.onnx") && from.contains("as capam-busy"),
+        "{from}"
+    );
+    assert_eq!(
+        (t.spec.tasks, t.spec.robots),
+        (Size::Fixed(50), Size::Fixed(6))
+    );
+    let count = |log: &[Decision], what: &str| log.iter().filter(|d| d.action == what).count();
+    let (mut plain_waits, mut busy_depots) = (0, 0);
+    for seed in 0..4 {
+        let env = small_env(Preset::Bigcam, 40, 12, 30 + seed);
+        let plain = log_of(&env, &shipped);
+        let with = log_of(&env, &busy);
+        assert_eq!(
+            count(&with, "wait"),
+            0,
+            "seed {seed}: the busy file waited at home"
+        );
+        plain_waits += count(&plain, "wait");
+        busy_depots += count(&with, "depot");
+        if let Some(k) = (0..plain.len().min(with.len())).find(|&k| plain[k] != with[k]) {
+            assert_eq!(plain[k].action, "wait", "seed {seed}: first difference {k}");
+        }
+    }
+    assert!(
+        plain_waits > 0,
+        "the plain file never waited: the worlds test nothing"
+    );
+    assert!(
+        busy_depots > 0,
+        "the busy file never went back to the depot"
+    );
+    // Of dynamic size (the mask's task entries are sliced to the end of an axis of unknown
+    // length), on a world within 50 x 6 it decides as the fixed file.
+    let dynamic = dir.path().join("busy-dynamic.onnx");
+    mrta_policy::tools::resize(
+        &busy,
+        Some(Size::Dynamic),
+        Some(Size::Dynamic),
+        None,
+        &dynamic,
+    )
+    .expect("resize");
+    let small = small_env(Preset::Bigcam, 30, 5, 40);
+    assert_eq!(log_of(&small, &dynamic), log_of(&small, &busy));
+    // Another architecture's weights are refused under it, naming both.
+    let bigcam = std::path::PathBuf::from(format!(
+        "{}/../policies/bigcam-ppo-50x6.onnx",
+        env!("CARGO_MANIFEST_DIR")
+    ));
+    let err = mrta_policy::tools::resize(&bigcam, None, None, Some(Arch::CapAmBusy), &busy)
+        .expect_err("other parameters");
+    assert!(
+        format!("{err:#}").contains("bigcam") && format!("{err:#}").contains("capam-busy"),
+        "{err:#}"
+    );
 }

@@ -31,16 +31,22 @@ pub enum PolicyCommand {
     /// papers' sizes.
     Bench(BenchArgs),
     /// Write a trained file's network again for other sizes (`dynamic`, or fixed T x R): the
-    /// same weights, a larger crop or none.
+    /// same weights, a larger crop or none; or under an architecture with the same parameters
+    /// (`--arch capam-busy` for a CapAM file: the depot masked at home while a task is
+    /// feasible).
     Resize {
         /// The trained `.onnx` file (written by `mrta train`).
         file: PathBuf,
-        /// Task rows: a number, or `dynamic`.
+        /// Task rows: a number, or `dynamic` [default: the file's].
         #[arg(long, value_parser = parse_size)]
-        tasks: Size,
-        /// Robot rows: a number, or `dynamic`.
+        tasks: Option<Size>,
+        /// Robot rows: a number, or `dynamic` [default: the file's].
         #[arg(long, value_parser = parse_size)]
-        robots: Size,
+        robots: Option<Size>,
+        /// The architecture to write the weights under; it must have the same parameters as
+        /// the file's (capam and capam-busy) [default: the file's].
+        #[arg(long, value_parser = parse_arch)]
+        arch: Option<Arch>,
         #[arg(long)]
         out: PathBuf,
     },
@@ -72,6 +78,10 @@ pub struct BenchArgs {
     /// little to every node) and list where the inference's time goes.
     #[arg(long, requires = "policy")]
     pub ops: bool,
+}
+
+fn parse_arch(s: &str) -> Result<Arch, String> {
+    Arch::parse(s).ok_or_else(|| format!("unknown architecture {s:?}; known: {}", Arch::names()))
 }
 
 fn parse_size(s: &str) -> Result<Size, String> {
@@ -135,9 +145,10 @@ impl TaskGraphArgs {
 #[derive(Debug, Args)]
 pub struct WriteArgs {
     /// `bigcam` (incentive), `bigcam-residual` or `bigcam-residual-centred` (residual:
-    /// untrained, the expert; centred: each row's log factor has mean 0), `capam` or `mlp`
-    /// (direct): random weights from --seed, to be trained; `expert-incentive`: the SPEC 4.1 rule as a graph (needs --scenario or
-    /// --max-range, --speed and --alpha).
+    /// untrained, the expert; centred: each row's log factor has mean 0), `capam`,
+    /// `capam-busy` (CapAM with the depot masked at home while a fed task is feasible) or
+    /// `mlp` (direct): random weights from --seed, to be trained; `expert-incentive`: the
+    /// SPEC 4.1 rule as a graph (needs --scenario or --max-range, --speed and --alpha).
     #[arg(long)]
     pub arch: String,
     /// Task rows the model is built for: a number, or `dynamic`.
@@ -264,8 +275,9 @@ pub fn run(args: &PolicyArgs) -> anyhow::Result<()> {
             file,
             tasks,
             robots,
+            arch,
             out,
-        } => tools::resize(file, *tasks, *robots, out)? + "\n",
+        } => tools::resize(file, *tasks, *robots, *arch, out)? + "\n",
         PolicyCommand::Bench(b) => match &b.policy {
             Some(file) => tools::bench_file(file, b)?,
             None => tools::bench(b.decisions)?,

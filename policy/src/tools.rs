@@ -433,17 +433,35 @@ pub fn trained_weights(model: &pb::ModelProto) -> anyhow::Result<Trained> {
 }
 
 /// `mrta policy resize`: `file`'s trained network built again for `tasks` x `robots` (the
-/// architectures do not depend on the sizes), its model card kept with the new sizes and a
-/// line saying where it came from.
-pub fn resize(file: &Path, tasks: Size, robots: Size, out: &Path) -> anyhow::Result<String> {
+/// architectures do not depend on the sizes) and under `arch` (one with the same parameters),
+/// each the file's own where `None`; its model card kept with the new sizes and architecture
+/// and a line saying where it came from.
+pub fn resize(
+    file: &Path,
+    tasks: Option<Size>,
+    robots: Option<Size>,
+    arch: Option<Arch>,
+    out: &Path,
+) -> anyhow::Result<String> {
     let (model, bytes) = read_model(file)?;
     let Trained {
         spec,
         weights,
         metadata,
     } = trained_weights(&model).with_context(|| format!("{}", file.display()))?;
-    let (from_t, from_r) = (spec.tasks, spec.robots);
+    let (from_t, from_r, from_arch) = (spec.tasks, spec.robots, spec.arch);
+    let arch = arch.unwrap_or(from_arch);
+    anyhow::ensure!(
+        arch.same_parameters(from_arch),
+        "{}: a {} network cannot run as {} (other parameters); the architectures that share \
+         their parameters are capam and capam-busy",
+        file.display(),
+        from_arch.name(),
+        arch.name()
+    );
+    let (tasks, robots) = (tasks.unwrap_or(from_t), robots.unwrap_or(from_r));
     let spec = ArchSpec {
+        arch,
         tasks,
         robots,
         ..spec
@@ -458,8 +476,13 @@ pub fn resize(file: &Path, tasks: Size, robots: Size, out: &Path) -> anyhow::Res
     for (key, value) in metadata {
         if !matches!(
             key.as_str(),
-            "mrta.tasks" | "mrta.robots" | "mrta.contract" | "mrta.kind"
+            "mrta.tasks" | "mrta.robots" | "mrta.contract" | "mrta.kind" | "mrta.arch"
         ) {
+            let value = if key == "mrta.description" && arch != from_arch {
+                format!("{value}; run as {}: {}", arch.name(), arch.summary())
+            } else {
+                value
+            };
             writer::set_meta(&mut resized, &key, &value);
         }
     }
@@ -468,17 +491,30 @@ pub fn resize(file: &Path, tasks: Size, robots: Size, out: &Path) -> anyhow::Res
         &mut resized,
         "mrta.resized_from",
         &format!(
-            "{name} (sha256 {sha}, {from_t} x {from_r}): the same weights at {tasks} x {robots}"
+            "{name} (sha256 {sha}, {} {from_t} x {from_r}): the same weights at {tasks} x \
+             {robots}{}; mrta.train.* describe the source's run",
+            from_arch.name(),
+            if arch == from_arch {
+                String::new()
+            } else {
+                format!(", as {}", arch.name())
+            }
         ),
     );
+    // A new file, a new name: the source's may name its sizes.
+    let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned());
+    if let Some(stem) = stem.filter(|s| !s.is_empty()) {
+        writer::set_meta(&mut resized, "mrta.name", &stem);
+    }
     let encoded = writer::encode(&resized);
     LoadedModel::from_bytes(&encoded, &out.display().to_string())
         .context("the resized model does not load (a bug)")?;
     writer::write(&resized, out)?;
     Ok(format!(
-        "wrote {} ({} bytes): {name} at {tasks} tasks x {robots} robots",
+        "wrote {} ({} bytes): {name} at {tasks} tasks x {robots} robots, {}",
         out.display(),
-        encoded.len()
+        encoded.len(),
+        arch.name()
     ))
 }
 
@@ -560,6 +596,6 @@ pub fn arch_kind(a: Arch) -> Kind {
     match a {
         Arch::BigCam => Kind::Incentive,
         Arch::BigCamResidual | Arch::BigCamResidualCentred => Kind::Residual,
-        Arch::CapAm | Arch::Mlp => Kind::Direct,
+        Arch::CapAm | Arch::CapAmBusy | Arch::Mlp => Kind::Direct,
     }
 }

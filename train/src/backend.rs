@@ -167,7 +167,9 @@ impl Ops for Pass<'_> {
         a.permute(perm)
     }
     fn slice(&mut self, a: &Tensor, ax: i64, start: i64, end: i64) -> Result<Tensor> {
+        // `end` past the axis means its end (as ONNX's Slice).
         let dim = axis(a, ax);
+        let end = end.min(a.dim(dim)? as i64);
         a.narrow(dim, start as usize, (end - start) as usize)
     }
     fn softmax_last(&mut self, a: &Tensor) -> Result<Tensor> {

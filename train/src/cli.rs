@@ -49,8 +49,11 @@ pub struct TrainArgs {
     #[arg(long, value_enum, required_unless_present_any = ["init", "resume"])]
     pub kind: Option<PolicyKind>,
     /// Architecture: bigcam (incentive); bigcam-residual or bigcam-residual-centred
-    /// (residual); capam or mlp (direct).
-    /// Default: by --kind.
+    /// (residual); capam, capam-busy or mlp (direct). capam-busy (ours) is CapAM with the
+    /// depot masked while the robot is home and a fed task is feasible: it never waits at
+    /// home where it could serve (its imitation leaves out such labels). With --method ppo
+    /// --init, the checkpoint's weights run under it if it has the same parameters (a capam
+    /// checkpoint as capam-busy). Default: by --kind, else --init's.
     #[arg(long)]
     pub arch: Option<String>,
     /// Scenario preset of the training, validation and held-out scenarios.

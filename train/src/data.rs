@@ -15,6 +15,7 @@ use mrta_common::preset::Preset;
 use mrta_common::robot::RobotBrain;
 use mrta_common::scenario::Scenario;
 use mrta_common::world::{Action, Event};
+use mrta_policy::arch::Arch;
 use mrta_policy::contract::{Contract, Input, Kind, Size, TaskGraph};
 use mrta_policy::features::{Features, DROPPED};
 use mrta_policy::td::TdShared;
@@ -41,6 +42,26 @@ impl Sample {
     /// Whether the teacher's choice is not the expert's.
     pub fn deviates(&self) -> bool {
         self.choice != self.expert_choice
+    }
+
+    /// Whether `arch` cannot output the teacher's choice here: the busy CapAM's depot entry
+    /// is masked at home while a fed task is feasible, where a teacher may still choose no
+    /// task (the expert's own waits at home).
+    pub fn masked_for(&self, arch: Arch) -> bool {
+        let at = |i: Input| {
+            Input::ALL
+                .iter()
+                .position(|&a| a == i)
+                .expect("every input")
+        };
+        let input = |i: Input| &self.inputs[at(i)];
+        arch == Arch::CapAmBusy
+            && self.choice == 0
+            && mrta_policy::arch::blocks::busy_at_home(
+                input(Input::RobotFeatures),
+                input(Input::Depot),
+                input(Input::ActionMask),
+            )
     }
 }
 

@@ -543,6 +543,12 @@ impl Trainer {
             threads,
             &show("validation"),
         );
+        // Labels the architecture cannot output (the busy CapAM's waits at home) are left out.
+        let arch = config.arch()?;
+        let learnable = |v: Vec<Sample>| -> Vec<Sample> {
+            v.into_iter().filter(|s| !s.masked_for(arch)).collect()
+        };
+        let (train, validation) = (learnable(train), learnable(validation));
         anyhow::ensure!(
             !train.is_empty(),
             "the {teacher} made no recordable decision on {} training scenarios",

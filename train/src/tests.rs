@@ -97,6 +97,19 @@ fn trained_looking(net: &Net, spec: ArchSpec) -> Net {
 
 /// The largest |candle - tract| over every output, for `arch` with random weights.
 fn parity(arch: Arch, hyper: Hyper, t: usize, r: usize, seed: u64) -> f32 {
+    parity_on(arch, hyper, t, r, seed, |_| {}).0
+}
+
+/// `parity` on random inputs that `edit` may change; also returns both backends' `scores`
+/// (empty for other kinds), ours then tract's.
+fn parity_on(
+    arch: Arch,
+    hyper: Hyper,
+    t: usize,
+    r: usize,
+    seed: u64,
+    edit: impl FnOnce(&mut Vec<(Input, Vec<usize>, Vec<f32>)>),
+) -> (f32, Vec<f32>, Vec<f32>) {
     let spec = ArchSpec {
         arch,
         hyper,
@@ -113,7 +126,8 @@ fn parity(arch: Arch, hyper: Hyper, t: usize, r: usize, seed: u64) -> f32 {
     }
     let bytes = encode(&net.export().expect("export"));
     let model = LoadedModel::from_bytes(&bytes, "parity").expect("the export meets the contract");
-    let inputs = random_inputs(t, r, seed + 1);
+    let mut inputs = random_inputs(t, r, seed + 1);
+    edit(&mut inputs);
     let map = candle_inputs(&inputs);
     let ours = net.forward(&map).expect("forward");
     let feed: TVec<TValue> = model
@@ -129,6 +143,7 @@ fn parity(arch: Arch, hyper: Hyper, t: usize, r: usize, seed: u64) -> f32 {
         .collect();
     let theirs = model.spawn().expect("state").run(feed).expect("tract run");
     let mut worst = 0.0f32;
+    let mut scores = (Vec::new(), Vec::new());
     for (k, out) in model.interface.outputs.iter().enumerate() {
         let a = ours[out.name()]
             .flatten_all()
@@ -154,8 +169,71 @@ fn parity(arch: Arch, hyper: Hyper, t: usize, r: usize, seed: u64) -> f32 {
             );
             worst = worst.max((x - y).abs());
         }
+        if out.name() == "scores" {
+            scores = (a, b);
+        }
     }
-    worst
+    (worst, scores.0, scores.1)
+}
+
+/// The busy CapAM's mask in both backends: with the deciding robot home (row 0 at the depot,
+/// full range and payload) and a feasible task fed, the depot entry is masked (and the
+/// plain CapAM's is not); 1e-5 off the depot (a centimetre in km), or with a task delivered, or
+/// with no task feasible, it is not.
+#[test]
+fn the_busy_mask_clears_the_depot_at_home_in_both_backends() {
+    let small = Hyper {
+        hidden: 16,
+        heads: 4,
+        ..Hyper::PAPER
+    };
+    let (t, r) = (12, 4);
+    // Row 0 of robot_features: x, y, range / max, payload / capacity, (s - t) / alpha.
+    let state = |dx: f32, payload: f32, feasible: bool| {
+        move |inputs: &mut Vec<(Input, Vec<usize>, Vec<f32>)>| {
+            let depot = inputs
+                .iter()
+                .find(|(i, _, _)| *i == Input::Depot)
+                .expect("depot")
+                .2
+                .clone();
+            for (input, _, data) in inputs.iter_mut() {
+                match input {
+                    Input::RobotFeatures => {
+                        data[..5].copy_from_slice(&[depot[0] + dx, depot[1], 1.0, payload, 0.0]);
+                    }
+                    Input::ActionMask if !feasible => data[1..].fill(0.0),
+                    _ => {}
+                }
+            }
+        }
+    };
+    let masked = |arch, dx, payload, feasible| {
+        let (d, ours, tract) = parity_on(arch, small, t, r, 5, state(dx, payload, feasible));
+        assert!(d < 1e-4, "{arch:?}: max |diff| {d}");
+        assert_eq!(ours.len(), t + 1);
+        let (a, b) = (ours[0] < -1e6, tract[0] < -1e6);
+        assert_eq!(
+            a, b,
+            "{arch:?}: depot {} against tract's {}",
+            ours[0], tract[0]
+        );
+        a
+    };
+    assert!(
+        masked(Arch::CapAmBusy, 0.0, 1.0, true),
+        "home, a task feasible"
+    );
+    assert!(!masked(Arch::CapAm, 0.0, 1.0, true), "the plain CapAM");
+    assert!(
+        !masked(Arch::CapAmBusy, 1e-5, 1.0, true),
+        "1e-5 off the depot"
+    );
+    assert!(!masked(Arch::CapAmBusy, 0.0, 0.8, true), "a task delivered");
+    assert!(
+        !masked(Arch::CapAmBusy, 0.0, 1.0, false),
+        "no task feasible"
+    );
 }
 
 #[test]
@@ -250,6 +328,38 @@ pub(crate) mod training {
             seed: 9,
             td: None,
         }
+    }
+
+    /// Imitation of the busy CapAM leaves out the labels it cannot output (the expert's waits
+    /// at home with a fed task feasible) and only those: in dense worlds the plain CapAM's
+    /// samples hold some, the busy one's none, and the counts differ by exactly them.
+    #[test]
+    fn the_busy_capam_is_not_taught_waits_at_home() {
+        use mrta_policy::arch::Arch;
+        let dense = |arch: &str| TrainConfig {
+            tasks: 10,
+            robots: 8,
+            scenarios: 3,
+            ..config(arch)
+        };
+        let plain =
+            Trainer::new(dense("capam"), Teacher::Expert, Vec::new(), 0.0, None).expect("trainer");
+        let busy = Trainer::new(dense("capam-busy"), Teacher::Expert, Vec::new(), 0.0, None)
+            .expect("trainer");
+        let masked = |t: &Trainer| {
+            (0..t.train_samples())
+                .filter(|&i| t.sample(i).masked_for(Arch::CapAmBusy))
+                .count()
+        };
+        let waits = masked(&plain);
+        assert!(
+            waits > 0,
+            "the expert never waited at home: the worlds test nothing"
+        );
+        assert_eq!(masked(&busy), 0);
+        assert_eq!(busy.train_samples() + waits, plain.train_samples());
+        // The plain CapAM's own labels are never left out.
+        assert!((0..plain.train_samples()).all(|i| !plain.sample(i).masked_for(Arch::CapAm)));
     }
 
     #[test]

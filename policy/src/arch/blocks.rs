@@ -20,6 +20,63 @@ pub fn mask_bias4<O: Ops>(b: &mut O, mask: &O::V) -> R<O> {
     b.unsqueeze(&big, &[1, 2])
 }
 
+/// The busy CapAM's action mask [B, T + 1]: `mask` with its depot entry (index 0) cleared
+/// while the deciding robot is home and some fed task is feasible (an entry of 1 past index
+/// 0). Home as the network sees robot row 0 (the deciding robot whenever it has a feasible
+/// task): its start point at `depot`, range / max_range and payload / capacity 1, that is
+/// `|dx| + |dy| + (1 - range) + (1 - payload) = 0`; the indicator is `relu(1 - 1e6 * that)`,
+/// 1 at home and 0 once the sum reaches 1e-6 (a millimetre off the depot in km, or any
+/// delivery or leg). Entries past index 0 are kept as they are.
+pub fn busy_mask<O: Ops>(b: &mut O, mask: &O::V, robots: &O::V, depot: &O::V) -> R<O> {
+    let r0 = b.slice(robots, 1, 0, 1)?; // [B, 1, F]
+    let xy = b.slice(&r0, 2, 0, 2)?;
+    let d3 = b.unsqueeze(depot, &[1])?; // [B, 1, 2]
+    let nd = b.neg(&d3)?;
+    let off = b.add(&xy, &nd)?;
+    let pos = b.relu(&off)?;
+    let noff = b.neg(&off)?;
+    let negp = b.relu(&noff)?;
+    let full = b.slice(&r0, 2, 2, 4)?; // range / max_range, payload / capacity
+    let nf = b.neg(&full)?;
+    let short = b.add_scalar(&nf, 1.0)?;
+    let short = b.relu(&short)?;
+    let parts = b.concat(&[&pos, &negp, &short], 2)?;
+    let dev = b.reduce_sum(&parts, &[1, 2], false)?; // [B]
+    let dev = b.unsqueeze(&dev, &[1])?; // [B, 1]
+    let scaled = b.mul_scalar(&dev, -1e6)?;
+    let home = b.add_scalar(&scaled, 1.0)?;
+    let home = b.relu(&home)?;
+    // Some fed task feasible: min(sum of the task entries, 1), as 1 - relu(1 - sum).
+    let tasks = b.slice(mask, 1, 1, i64::MAX)?;
+    let n = b.reduce_sum(&tasks, &[1], true)?; // [B, 1]
+    let nn = b.neg(&n)?;
+    let lack = b.add_scalar(&nn, 1.0)?;
+    let lack = b.relu(&lack)?;
+    let nl = b.neg(&lack)?;
+    let any = b.add_scalar(&nl, 1.0)?;
+    // depot' = depot x (1 - home x any).
+    let busy = b.mul(&home, &any)?;
+    let nb = b.neg(&busy)?;
+    let keep = b.add_scalar(&nb, 1.0)?;
+    let d = b.slice(mask, 1, 0, 1)?;
+    let d = b.mul(&d, &keep)?;
+    b.concat(&[&d, &tasks], 1)
+}
+
+/// Whether [`busy_mask`] clears the depot entry of these inputs (batch 1): `robot0` the first
+/// row of `robot_features`, `depot` the depot input, `action_mask` [T + 1]; the same
+/// arithmetic in f32 (the graph's mask is `1 - home`, and any `home > 0` makes its additive
+/// bias at least 1e-9 x 1e9 lower).
+pub fn busy_at_home(robot0: &[f32], depot: &[f32], action_mask: &[f32]) -> bool {
+    let relu = |x: f32| x.max(0.0);
+    let dev = (robot0[0] - depot[0]).abs()
+        + (robot0[1] - depot[1]).abs()
+        + relu(1.0 - robot0[2])
+        + relu(1.0 - robot0[3]);
+    let home = relu(1.0 - 1e6 * dev);
+    home > 0.0 && action_mask[1..].iter().sum::<f32>() > 0.0
+}
+
 /// The number of real rows of a mask [B, N], at least 1, shaped [B, 1, 1].
 fn count<O: Ops>(b: &mut O, mask: &O::V) -> R<O> {
     let n = b.reduce_sum(mask, &[1], true)?;

@@ -95,6 +95,11 @@ pub enum Arch {
     BigCamResidualCentred,
     /// Direct: GCAPS task encoder, robot context, single-glimpse MHA decoder (scores).
     CapAm,
+    /// Direct: CapAM whose depot entry is masked while the deciding robot is home and a task
+    /// fed to it is feasible (ours): it never waits at the depot where it could serve, the
+    /// wait that SPEC 4 makes of "no task" at home. The same parameters as `CapAm`, so a
+    /// trained CapAM's weights run under it unchanged (`mrta policy resize --arch`).
+    CapAmBusy,
     /// Direct: the CapAM decoder on an MLP task encoder (the CAPAM-TD paper's MLP-RL).
     Mlp,
 }
@@ -106,6 +111,7 @@ impl Arch {
             Arch::BigCamResidual => "bigcam-residual",
             Arch::BigCamResidualCentred => "bigcam-residual-centred",
             Arch::CapAm => "capam",
+            Arch::CapAmBusy => "capam-busy",
             Arch::Mlp => "mlp",
         }
     }
@@ -114,11 +120,12 @@ impl Arch {
         Arch::ALL.into_iter().find(|a| a.name() == s)
     }
 
-    pub const ALL: [Arch; 5] = [
+    pub const ALL: [Arch; 6] = [
         Arch::BigCam,
         Arch::BigCamResidual,
         Arch::BigCamResidualCentred,
         Arch::CapAm,
+        Arch::CapAmBusy,
         Arch::Mlp,
     ];
 
@@ -130,6 +137,33 @@ impl Arch {
     /// A residual incentive (a log-correction of the expert).
     pub fn is_residual(self) -> bool {
         matches!(self, Arch::BigCamResidual | Arch::BigCamResidualCentred)
+    }
+
+    /// What the architecture computes, in a phrase (for model cards).
+    pub fn summary(self) -> &'static str {
+        match self {
+            Arch::BigCam => "BiG-CAM edge weights (GCAPS encoders, two MHA decoders)",
+            Arch::BigCamResidual => "a bounded log-correction of the expert incentive",
+            Arch::BigCamResidualCentred => {
+                "a bounded log-correction of the expert incentive, centred per robot row"
+            }
+            Arch::CapAm => "CapAM's scores of the depot and each task",
+            Arch::CapAmBusy => {
+                "CapAM's scores, the depot's masked while the robot is home and a fed task is \
+                 feasible (it never waits at home where it could serve)"
+            }
+            Arch::Mlp => "CapAM's decoder on an MLP task encoder",
+        }
+    }
+
+    /// Whether a trained file of `self` runs under `other` with the same weights: the
+    /// architectures differ by no parameter (CapAM with or without its busy mask).
+    pub fn same_parameters(self, other: Arch) -> bool {
+        let family = |a| match a {
+            Arch::CapAm | Arch::CapAmBusy => Arch::CapAm,
+            a => a,
+        };
+        family(self) == family(other)
     }
 }
 

@@ -1,6 +1,6 @@
 //! The three learned architectures as graphs over the contract's inputs.
 
-use super::blocks::{compat, gcaps, mask_bias3, mask_bias4, masked_mean, mha, mlp};
+use super::blocks::{busy_mask, compat, gcaps, mask_bias3, mask_bias4, masked_mean, mha, mlp};
 use super::ops::Ops;
 use super::{Arch, ArchSpec};
 use crate::contract::{Kind, ROBOT_FEATURES, TASK_FEATURES};
@@ -94,8 +94,8 @@ pub fn forward<O: Ops>(b: &mut O, spec: &ArchSpec) -> Result<Kind, O::Error> {
                 Kind::Residual
             }
         }
-        Arch::CapAm | Arch::Mlp => {
-            let et = if spec.arch == Arch::CapAm {
+        Arch::CapAm | Arch::CapAmBusy | Arch::Mlp => {
+            let et = if spec.arch != Arch::Mlp {
                 let tg = b.input("task_graph", &[one.clone(), t.clone(), t.clone()])?;
                 gcaps(b, &tf, TASK_FEATURES, &tg, &tm, hp)?
             } else {
@@ -118,7 +118,14 @@ pub fn forward<O: Ops>(b: &mut O, spec: &ArchSpec) -> Result<Kind, O::Error> {
             let bias4 = mask_bias4(b, &am)?;
             let glimpse = mha(b, &ctx, &nodes, Some(&bias4), hp)?;
             let logits = compat(b, &glimpse, &nodes, hp)?;
-            let bias3 = mask_bias3(b, &am)?;
+            // The busy CapAM masks the depot's score only: its glimpse still attends to the
+            // depot, so every task's score is the plain CapAM's.
+            let bias3 = if spec.arch == Arch::CapAmBusy {
+                let busy = busy_mask(b, &am, &rf, &depot)?;
+                mask_bias3(b, &busy)?
+            } else {
+                mask_bias3(b, &am)?
+            };
             let logits = b.add(&logits, &bias3)?;
             let lp = b.log_softmax_last(&logits)?;
             let scores = b.reshape(&lp, &[0, -1])?;

@@ -44,7 +44,20 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 args.out.display(),
                 path.display()
             );
-            let c = Checkpoint::load(path)?;
+            let mut c = Checkpoint::load(path)?;
+            if let Some(name) = &args.arch {
+                // The checkpoint's weights under an architecture with the same parameters
+                // (a CapAM checkpoint as capam-busy).
+                let (from, to) = (c.config.arch()?, parse_arch(name)?);
+                anyhow::ensure!(
+                    to.same_parameters(from),
+                    "--arch {name}: the --init checkpoint {} is a {} network, whose weights \
+                     fit only an architecture with the same parameters (capam and capam-busy)",
+                    path.display(),
+                    from.name()
+                );
+                c.config.arch = to.name().to_string();
+            }
             let arch = c.config.arch()?;
             let incentive = arch == Arch::BigCam || arch.is_residual();
             let ppo = PpoConfig {
@@ -194,4 +207,13 @@ fn write_curve(run: &Ppo, out: &Path) -> anyhow::Result<()> {
             },
         ],
     )
+}
+
+fn parse_arch(name: &str) -> anyhow::Result<Arch> {
+    Arch::parse(name).ok_or_else(|| {
+        anyhow::anyhow!(
+            "--arch {name}: unknown architecture; known: {}",
+            Arch::names()
+        )
+    })
 }
