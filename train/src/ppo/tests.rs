@@ -200,6 +200,23 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
     args.eval = 0;
     let report = crate::cli::run(&args, "mrta train --method ppo --resume").expect("resume");
     assert_eq!(report.steps, 2);
+    // --arch capam-busy runs the CapAM checkpoint's weights under the busy mask; a BiG-CAM
+    // checkpoint's weights do not fit it.
+    args.resume = None;
+    args.iterations = 1;
+    args.arch = Some("capam-busy".into());
+    let busy = dir.path().join("busy.onnx");
+    args.out = busy.clone();
+    crate::cli::run(&args, "mrta train --method ppo --arch capam-busy").expect("busy ppo");
+    let (m, _) = mrta_policy::tools::read_model(&busy).expect("onnx");
+    let trained = mrta_policy::tools::trained_weights(&m).expect("trained");
+    assert_eq!(trained.spec.arch, mrta_policy::arch::Arch::CapAmBusy);
+    let bigcam = dir.path().join("bigcam.ckpt");
+    init("bigcam").save(&bigcam).expect("save");
+    args.init = Some(bigcam);
+    args.out = dir.path().join("refused.onnx");
+    let err = crate::cli::run(&args, "mrta train").expect_err("other parameters");
+    assert!(format!("{err:#}").contains("same parameters"), "{err:#}");
 }
 
 #[test]
