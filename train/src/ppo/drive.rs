@@ -125,7 +125,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                     c.robots
                 )
             } else {
-                "imitation of the expert".to_string()
+                "an imitation run".to_string()
             },
             run.init,
             run.iteration,
