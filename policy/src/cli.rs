@@ -80,7 +80,8 @@ pub struct BenchArgs {
     pub ops: bool,
 }
 
-fn parse_arch(s: &str) -> Result<Arch, String> {
+/// An architecture by name, for `--arch` values.
+pub fn parse_arch(s: &str) -> Result<Arch, String> {
     Arch::parse(s).ok_or_else(|| format!("unknown architecture {s:?}; known: {}", Arch::names()))
 }
 

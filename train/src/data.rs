@@ -48,20 +48,19 @@ impl Sample {
     /// is masked at home while a fed task is feasible, where a teacher may still choose no
     /// task (the expert's own waits at home).
     pub fn masked_for(&self, arch: Arch) -> bool {
-        let at = |i: Input| {
-            Input::ALL
-                .iter()
-                .position(|&a| a == i)
-                .expect("every input")
-        };
-        let input = |i: Input| &self.inputs[at(i)];
         arch == Arch::CapAmBusy
             && self.choice == 0
             && mrta_policy::arch::blocks::busy_at_home(
-                input(Input::RobotFeatures),
-                input(Input::Depot),
-                input(Input::ActionMask),
+                self.input(Input::RobotFeatures),
+                self.input(Input::Depot),
+                self.input(Input::ActionMask),
             )
+    }
+
+    /// One input's values (`inputs` is in [`Input::ALL`] order).
+    pub fn input(&self, i: Input) -> &[f32] {
+        let k = Input::ALL.iter().position(|&a| a == i);
+        &self.inputs[k.expect("Input::ALL holds every input")]
     }
 }
 

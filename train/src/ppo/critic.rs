@@ -15,7 +15,7 @@ pub(crate) const WIDTH: usize = 64;
 /// (5), the mean features of the real robot rows (5), the share of robot rows that are real (1)
 /// and the depot (2).
 pub fn summary(s: &Sample, t: usize, r: usize) -> [f32; SUMMARY] {
-    let at = |i: Input| &s.inputs[Input::ALL.iter().position(|&x| x == i).unwrap_or(0)];
+    let at = |i: Input| s.input(i);
     let (tf, tm) = (at(Input::TaskFeatures), at(Input::TaskMask));
     let (rf, rm) = (at(Input::RobotFeatures), at(Input::RobotMask));
     let (depot, am) = (at(Input::Depot), at(Input::ActionMask));

@@ -48,7 +48,9 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             if let Some(name) = &args.arch {
                 // The checkpoint's weights under an architecture with the same parameters
                 // (a CapAM checkpoint as capam-busy).
-                let (from, to) = (c.config.arch()?, parse_arch(name)?);
+                let to = mrta_policy::cli::parse_arch(name)
+                    .map_err(|e| anyhow::anyhow!("--arch: {e}"))?;
+                let from = c.config.arch()?;
                 anyhow::ensure!(
                     to.same_parameters(from),
                     "--arch {name}: the --init checkpoint {} is a {} network, whose weights \
@@ -207,13 +209,4 @@ fn write_curve(run: &Ppo, out: &Path) -> anyhow::Result<()> {
             },
         ],
     )
-}
-
-fn parse_arch(name: &str) -> anyhow::Result<Arch> {
-    Arch::parse(name).ok_or_else(|| {
-        anyhow::anyhow!(
-            "--arch {name}: unknown architecture; known: {}",
-            Arch::names()
-        )
-    })
 }
