@@ -140,7 +140,12 @@ pub struct TrainArgs {
     /// Also keep each periodic checkpoint as OUT.stepNNNNNN.ckpt (for `mrta analyze sinkhorn`).
     #[arg(long)]
     pub keep_checkpoints: bool,
-    /// PPO: the imitation checkpoint to fine-tune (its configuration is kept).
+    /// PPO: the imitation checkpoint to fine-tune (its configuration is kept), or a PPO
+    /// checkpoint to continue as a new stage: the run keeps its weights, critic, optimiser
+    /// moments, iteration count and curve and goes on with this command's PPO settings (their
+    /// defaults where not given: --cells, --episodes, --lr, --entropy, ...); its rollouts are
+    /// new scenarios, --iterations counts the run's iterations in all, and the model card
+    /// lists the stages.
     #[arg(long)]
     pub init: Option<PathBuf>,
     /// PPO: iterations in all (a resumed run continues up to this many).

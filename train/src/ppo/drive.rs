@@ -7,7 +7,7 @@ use mrta_policy::arch::Arch;
 
 use super::{curve_csv, Ppo, PpoCheckpoint, PpoConfig, ROLLOUT_SEED};
 use crate::cli::TrainArgs;
-use crate::imitate::Checkpoint;
+use crate::imitate::{Checkpoint, TrainConfig};
 use crate::output::{self, sibling, write_policy, Card, Report};
 use crate::plot::Series;
 
@@ -20,6 +20,43 @@ fn same_file(a: &Path, b: &Path) -> bool {
         dir.map(|d| d.join(p.file_name().unwrap_or_default())).ok()
     };
     a == b || (full(a).is_some() && full(a) == full(b))
+}
+
+/// `--arch`: the checkpoint's weights under an architecture with the same parameters (a CapAM
+/// checkpoint as capam-busy); nothing without it.
+fn rearchitect(config: &mut TrainConfig, arch: Option<&str>, path: &Path) -> anyhow::Result<()> {
+    let Some(name) = arch else {
+        return Ok(());
+    };
+    let to = mrta_policy::cli::parse_arch(name).map_err(|e| anyhow::anyhow!("--arch: {e}"))?;
+    let from = config.arch()?;
+    anyhow::ensure!(
+        to.same_parameters(from),
+        "--arch {name}: the --init checkpoint {} is a {} network, whose weights fit only an \
+         architecture with the same parameters (capam and capam-busy)",
+        path.display(),
+        from.name()
+    );
+    config.arch = to.name().to_string();
+    Ok(())
+}
+
+/// The PPO settings of the command line for a network of `config`.
+fn ppo_config(args: &TrainArgs, config: &TrainConfig) -> anyhow::Result<PpoConfig> {
+    let arch = config.arch()?;
+    let incentive = arch == Arch::BigCam || arch.is_residual();
+    Ok(PpoConfig {
+        episodes: args.episodes,
+        epsilon: args.epsilon,
+        own_row: args.own_row,
+        entropy: args.entropy,
+        epochs: args.epochs,
+        minibatch: args.batch,
+        lr: args.lr.unwrap_or(if incentive { 1e-5 } else { 3e-5 }),
+        seed: args.seed,
+        cells: args.cells.clone(),
+        ..PpoConfig::default()
+    })
 }
 
 /// `mrta train --method ppo`.
@@ -44,43 +81,39 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 args.out.display(),
                 path.display()
             );
-            let mut c = Checkpoint::load(path)?;
-            if let Some(name) = &args.arch {
-                // The checkpoint's weights under an architecture with the same parameters
-                // (a CapAM checkpoint as capam-busy).
-                let to = mrta_policy::cli::parse_arch(name)
-                    .map_err(|e| anyhow::anyhow!("--arch: {e}"))?;
-                let from = c.config.arch()?;
+            if PpoCheckpoint::is_ppo(path)? {
+                let mut c = PpoCheckpoint::load(path)?;
                 anyhow::ensure!(
-                    to.same_parameters(from),
-                    "--arch {name}: the --init checkpoint {} is a {} network, whose weights \
-                     fit only an architecture with the same parameters (capam and capam-busy)",
+                    args.iterations > c.iteration,
+                    "--iterations {}: the --init PPO run {} has already run {} iterations; \
+                     --iterations counts the run's iterations in all, so give more",
+                    args.iterations,
                     path.display(),
-                    from.name()
+                    c.iteration
                 );
-                c.config.arch = to.name().to_string();
+                rearchitect(&mut c.config, args.arch.as_deref(), path)?;
+                let ppo = ppo_config(args, &c.config)?;
+                eprintln!(
+                    "PPO continued from {} at iteration {} with new settings ({}; a new stage \
+                     from iteration {})",
+                    path.display(),
+                    c.iteration,
+                    c.config.label(),
+                    c.iteration + 1
+                );
+                Ppo::continued(c, ppo, crate::output::card_file(path))?
+            } else {
+                let mut c = Checkpoint::load(path)?;
+                rearchitect(&mut c.config, args.arch.as_deref(), path)?;
+                let ppo = ppo_config(args, &c.config)?;
+                eprintln!(
+                    "PPO from {} (imitation step {}; {})",
+                    path.display(),
+                    c.step,
+                    c.config.label()
+                );
+                Ppo::from_imitation(c, ppo, crate::output::card_file(path))?
             }
-            let arch = c.config.arch()?;
-            let incentive = arch == Arch::BigCam || arch.is_residual();
-            let ppo = PpoConfig {
-                episodes: args.episodes,
-                epsilon: args.epsilon,
-                own_row: args.own_row,
-                entropy: args.entropy,
-                epochs: args.epochs,
-                minibatch: args.batch,
-                lr: args.lr.unwrap_or(if incentive { 1e-5 } else { 3e-5 }),
-                seed: args.seed,
-                cells: args.cells.clone(),
-                ..PpoConfig::default()
-            };
-            eprintln!(
-                "PPO from {} (imitation step {}; {})",
-                path.display(),
-                c.step,
-                c.config.label()
-            );
-            Ppo::from_imitation(c, ppo, crate::output::card_file(path))?
         }
         (None, None) => anyhow::bail!("--method ppo needs --init IMITATION.ckpt (or --resume)"),
     };
@@ -105,12 +138,78 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
     let kind = run.net.kind.name();
     let p = &run.ppo;
     let centred = c.arch == Arch::BigCamResidualCentred.name();
+    // Each stage's settings: one stage reads as before stages existed.
+    let mut stages: Vec<(u64, u64, &PpoConfig)> = Vec::new();
+    let mut from = 1;
+    for st in &run.stages {
+        stages.push((from, st.until, &st.ppo));
+        from = st.until + 1;
+    }
+    stages.push((from, run.iteration, p));
+    let settings = |s: &PpoConfig| {
+        format!(
+            "entropy {}, lr {}{}",
+            s.entropy,
+            s.lr,
+            if kind != "direct" {
+                format!(
+                    ", epsilon {}{}",
+                    s.epsilon,
+                    if s.own_row { ", own row drawn" } else { "" }
+                )
+            } else {
+                String::new()
+            }
+        )
+    };
+    let worlds = |s: &PpoConfig| {
+        let cells: Vec<String> = s.cells.iter().map(|c| c.to_string()).collect();
+        format!("worlds of {} in turn", cells.join(", "))
+    };
+    let schedule = if let [(_, _, s)] = stages[..] {
+        format!(
+            "{} iterations of {} episodes, reward the completion rate less the expert's on the \
+             same scenario, clip {}, GAE gamma {} lambda {}, {}",
+            run.iteration,
+            s.episodes,
+            s.clip,
+            s.gamma,
+            s.lambda,
+            settings(s)
+        )
+    } else {
+        let parts: Vec<String> = stages
+            .iter()
+            .map(|&(a, b, s)| {
+                format!(
+                    "iterations {a}-{b}: {} episodes each, {}{}",
+                    s.episodes,
+                    settings(s),
+                    if s.cells.is_empty() {
+                        String::new()
+                    } else {
+                        format!(", on {}", worlds(s))
+                    }
+                )
+            })
+            .collect();
+        format!(
+            "{} iterations in {} stages ({}), reward the completion rate less the expert's on \
+             the same scenario, clip {}, GAE gamma {} lambda {}",
+            run.iteration,
+            stages.len(),
+            parts.join("; "),
+            p.clip,
+            p.gamma,
+            p.lambda
+        )
+    };
+    let first_init = run.stages.first().map_or(&run.init, |s| &s.init);
     let card = Card {
         name: format!("{}-ppo-{}-{}x{}", c.arch, c.preset, c.tasks, c.robots),
         description: format!(
-            "{} {kind} policy: {} ({}), then PPO on the local engine \
-             (mrta train --method ppo, {} iterations of {} episodes, reward the completion \
-             rate less the expert's on the same scenario, clip {}, GAE gamma {} lambda {}, entropy {}, lr {}{})",
+            "{} {kind} policy: {} ({first_init}), then PPO on the local engine \
+             (mrta train --method ppo, {schedule})",
             c.arch,
             if kind == "residual" {
                 format!(
@@ -129,23 +228,6 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             } else {
                 "an imitation run".to_string()
             },
-            run.init,
-            run.iteration,
-            p.episodes,
-            p.clip,
-            p.gamma,
-            p.lambda,
-            p.entropy,
-            p.lr,
-            if kind != "direct" {
-                format!(
-                    ", epsilon {}{}",
-                    p.epsilon,
-                    if p.own_row { ", own row drawn" } else { "" }
-                )
-            } else {
-                String::new()
-            }
         ),
         trained_on: format!(
             "preset {} {}x{}: imitation seeds 0..{}, PPO rollouts seeds {}..{}{}",
@@ -154,21 +236,30 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             c.robots,
             c.scenarios,
             ROLLOUT_SEED,
-            ROLLOUT_SEED + run.iteration * p.episodes as u64,
-            if p.cells.is_empty() {
-                String::new()
-            } else {
-                let cells: Vec<String> = p.cells.iter().map(|c| c.to_string()).collect();
-                format!(" on worlds of {} in turn", cells.join(", "))
+            ROLLOUT_SEED + run.first_rollout(),
+            match &stages[..] {
+                [(_, _, s)] if !s.cells.is_empty() => format!(" on {}", worlds(s)),
+                _ => String::new(),
             }
         ),
         command,
         method: "ppo",
-        train: vec![
-            ("init", run.init.clone()),
-            ("iterations", run.iteration.to_string()),
-            ("episodes", p.episodes.to_string()),
-        ],
+        train: std::iter::once(("init", first_init.clone()))
+            .chain((!run.stages.is_empty()).then(|| {
+                // The checkpoint each stage started from.
+                let inits = run.stages.iter().map(|s| &s.init).chain([&run.init]);
+                let parts: Vec<String> = stages
+                    .iter()
+                    .zip(inits)
+                    .map(|(&(a, b, _), init)| format!("{a}-{b} from {init}"))
+                    .collect();
+                ("stages", parts.join("; "))
+            }))
+            .chain([
+                ("iterations", run.iteration.to_string()),
+                ("episodes", p.episodes.to_string()),
+            ])
+            .collect(),
         seconds,
     };
     let evaluation = write_policy(model, &card, c, &args.out, args.eval)?;

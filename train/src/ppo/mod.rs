@@ -3,9 +3,11 @@
 //! reward, GAE over each robot's decisions with a separate critic, and the clipped objective with
 //! an entropy bonus.
 //!
-//! - Rollouts: episode `e` of iteration `i` is the scenario of seed
-//!   [`ROLLOUT_SEED`]` + i * E + e`, in the run's preset and size, or with `cells`, in
-//!   `cells[(i * E + e) % len]` (training across sizes and presets); robot `k` draws from
+//! - Rollouts: episode `e` of iteration `i` is rollout `n = i * E + e` of the run, the scenario
+//!   of seed [`ROLLOUT_SEED`]` + n`, in the run's preset and size, or with `cells`, in
+//!   `cells[n % len]` (training across sizes and presets); a run continued with new settings
+//!   (`Ppo::continued`, a new stage) numbers its rollouts on after the earlier stages' (so
+//!   `n` counts every rollout of the run); robot `k` draws from
 //!   `StableRng(mix(ppo seed, scenario seed), Robot(k))`, so the same state gives the same
 //!   rollouts.
 //! - Direct policies draw the entry from the masked softmax of `scores` and record its
@@ -239,7 +241,8 @@ pub struct PpoCheckpoint {
     pub format: String,
     pub config: TrainConfig,
     pub ppo: PpoConfig,
-    /// The imitation checkpoint the run started from.
+    /// The checkpoint the current stage started from: the imitation checkpoint, or for a run
+    /// continued with new settings, the PPO checkpoint (then `stages` is not empty).
     pub init: String,
     pub iteration: u64,
     pub weights: Vec<Vec<f32>>,
@@ -247,11 +250,59 @@ pub struct PpoCheckpoint {
     pub critic: Vec<Vec<f32>>,
     pub critic_adam: Adam,
     pub curve: Vec<PpoPoint>,
+    /// The earlier stages of a run continued with new PPO settings (`--init PPO.ckpt`), oldest
+    /// first; empty for a run of one stage.
+    pub stages: Vec<PpoStage>,
 }
 
-/// Version 5: the PPO configuration has `cells` (version 3: the hyperparameters have
-/// `mlp_width`, see `imitate::CHECKPOINT_FORMAT`; 4 was a development build's).
-pub const PPO_CHECKPOINT_FORMAT: &str = "mrta-train-ppo-checkpoint-5";
+/// A finished stage of a PPO run: its settings, what it started from and where it ended.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PpoStage {
+    pub ppo: PpoConfig,
+    pub init: String,
+    /// The run's iteration count when the stage ended (the next stage's first iteration is
+    /// `until + 1`, counted from 1).
+    pub until: u64,
+}
+
+/// Version 6: a run has `stages` (5: the PPO configuration has `cells`; 3: the hyperparameters
+/// have `mlp_width`, see `imitate::CHECKPOINT_FORMAT`; 4 was a development build's).
+pub const PPO_CHECKPOINT_FORMAT: &str = "mrta-train-ppo-checkpoint-6";
+const PPO_CHECKPOINT_FORMAT_V5: &str = "mrta-train-ppo-checkpoint-5";
+
+/// Version 5 of the checkpoint (no stages), read as a run of one stage.
+#[derive(Deserialize)]
+struct PpoCheckpointV5 {
+    format: String,
+    config: TrainConfig,
+    ppo: PpoConfig,
+    init: String,
+    iteration: u64,
+    weights: Vec<Vec<f32>>,
+    adam: Adam,
+    critic: Vec<Vec<f32>>,
+    critic_adam: Adam,
+    curve: Vec<PpoPoint>,
+}
+
+impl From<PpoCheckpointV5> for PpoCheckpoint {
+    fn from(c: PpoCheckpointV5) -> Self {
+        debug_assert_eq!(c.format, PPO_CHECKPOINT_FORMAT_V5);
+        PpoCheckpoint {
+            format: PPO_CHECKPOINT_FORMAT.to_string(),
+            config: c.config,
+            ppo: c.ppo,
+            init: c.init,
+            iteration: c.iteration,
+            weights: c.weights,
+            adam: c.adam,
+            critic: c.critic,
+            critic_adam: c.critic_adam,
+            curve: c.curve,
+            stages: Vec::new(),
+        }
+    }
+}
 
 impl PpoCheckpoint {
     pub fn load(path: &Path) -> anyhow::Result<PpoCheckpoint> {
@@ -260,6 +311,17 @@ impl PpoCheckpoint {
             mrta_common::files::POLICY_FILE_MAX,
             "checkpoint",
         )?;
+        if postcard::take_from_bytes::<String>(&bytes)
+            .is_ok_and(|(f, _)| f == PPO_CHECKPOINT_FORMAT_V5)
+        {
+            let c: PpoCheckpointV5 = postcard::from_bytes(&bytes).map_err(|e| {
+                anyhow::anyhow!(
+                    "checkpoint {}: not a {PPO_CHECKPOINT_FORMAT_V5} file ({e})",
+                    path.display()
+                )
+            })?;
+            return Ok(c.into());
+        }
         crate::imitate::refuse_other_version(&bytes, path, PPO_CHECKPOINT_FORMAT)?;
         let c: PpoCheckpoint = postcard::from_bytes(&bytes)
             .ok()
@@ -277,6 +339,18 @@ impl PpoCheckpoint {
         let bytes = postcard::to_stdvec(self)?;
         Ok(write_atomic(path, bytes)?)
     }
+
+    /// Whether the file at `path` is a PPO checkpoint (of any version) rather than an
+    /// imitation one: its leading format string says so.
+    pub fn is_ppo(path: &Path) -> anyhow::Result<bool> {
+        let bytes = mrta_common::files::read_bounded(
+            path,
+            mrta_common::files::POLICY_FILE_MAX,
+            "checkpoint",
+        )?;
+        let family = PPO_CHECKPOINT_FORMAT.trim_end_matches(|c: char| c.is_ascii_digit());
+        Ok(postcard::take_from_bytes::<String>(&bytes).is_ok_and(|(f, _)| f.starts_with(family)))
+    }
 }
 
 /// A PPO run in progress.
@@ -290,6 +364,8 @@ pub struct Ppo {
     pub critic_adam: Adam,
     pub iteration: u64,
     pub curve: Vec<PpoPoint>,
+    /// The run's earlier stages (see `PpoCheckpoint::stages`).
+    pub stages: Vec<PpoStage>,
     /// The rollouts of the last iteration (tests look at them).
     pub last: Vec<Rollout>,
     started: Instant,
@@ -330,7 +406,24 @@ impl Ppo {
             iteration: 0,
             weights: c.weights,
             curve: Vec::new(),
+            stages: Vec::new(),
         })
+    }
+
+    /// A new stage of a PPO run (`--init PPO.ckpt`): the run goes on from its checkpoint (its
+    /// weights, critic, optimiser moments, iteration count and curve) with the settings `ppo`
+    /// (the optimisers take its learning rates); the finished stage is kept in `stages`, and
+    /// the rollout scenarios continue after the ones it used.
+    pub fn continued(c: PpoCheckpoint, ppo: PpoConfig, init: String) -> anyhow::Result<Ppo> {
+        let mut c = c;
+        c.stages.push(PpoStage {
+            ppo: std::mem::replace(&mut c.ppo, ppo),
+            init: std::mem::replace(&mut c.init, init),
+            until: c.iteration,
+        });
+        c.adam.lr = c.ppo.lr;
+        c.critic_adam.lr = c.ppo.critic_lr;
+        Ppo::resume(c)
     }
 
     /// A run continued from its checkpoint: the same run.
@@ -354,10 +447,28 @@ impl Ppo {
             critic_adam: c.critic_adam,
             iteration: c.iteration,
             curve: c.curve,
+            stages: c.stages,
             last: Vec::new(),
             started: Instant::now(),
             seconds_before,
         })
+    }
+
+    /// The number over the run of the next iteration's first rollout: the earlier stages'
+    /// rollouts, then this stage's `episodes` per iteration.
+    pub fn first_rollout(&self) -> u64 {
+        let mut n = 0;
+        let mut until = 0;
+        for s in &self.stages {
+            n += (s.until - until) * s.ppo.episodes as u64;
+            until = s.until;
+        }
+        n + (self.iteration - until) * self.ppo.episodes as u64
+    }
+
+    /// The iteration (counted from 1) at which the current stage started.
+    pub fn stage_start(&self) -> u64 {
+        self.stages.last().map_or(0, |s| s.until) + 1
     }
 
     pub fn seconds(&self) -> f64 {
@@ -377,7 +488,7 @@ impl Ppo {
 
     /// One iteration: rollouts, GAE, the update; returns its curve point.
     pub fn iterate(&mut self) -> anyhow::Result<PpoPoint> {
-        let rollouts = rollouts(&self.net, &self.config, &self.ppo, self.iteration)?;
+        let rollouts = rollouts(&self.net, &self.config, &self.ppo, self.first_rollout())?;
         let mean = |f: fn(&Rollout) -> f64| {
             100.0 * rollouts.iter().map(f).sum::<f64>() / rollouts.len().max(1) as f64
         };
@@ -554,6 +665,7 @@ impl Ppo {
             critic: self.critic.weights()?,
             critic_adam: self.critic_adam.clone(),
             curve: self.curve.clone(),
+            stages: self.stages.clone(),
         })
     }
 }

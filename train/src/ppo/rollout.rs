@@ -342,18 +342,18 @@ impl Policy for Actor {
     }
 }
 
-/// The rollouts of `iteration`: `ppo.episodes` episodes with every robot on `net`.
+/// The rollouts `first..first + ppo.episodes` of a run (an iteration's), every robot on `net`.
 pub fn rollouts(
     net: &Net,
     config: &TrainConfig,
     ppo: &PpoConfig,
-    iteration: u64,
+    first: u64,
 ) -> anyhow::Result<Vec<Rollout>> {
     let shared = Arc::new(Mutex::new(Net::with_weights(net.spec, &net.weights()?)?));
     let (t, r) = (config.tasks, config.robots as usize);
     let mut out = Vec::with_capacity(ppo.episodes);
     for e in 0..ppo.episodes as u64 {
-        let n = iteration * ppo.episodes as u64 + e;
+        let n = first + e;
         let scenario_seed = ROLLOUT_SEED + n;
         let (preset, tasks, robots) = ppo.cell(config, n)?;
         let scenario = preset.generate(tasks, robots, scenario_seed);

@@ -90,6 +90,95 @@ fn resume_continues_the_same_run() {
 }
 
 #[test]
+fn a_new_stage_continues_the_run_with_its_own_settings_and_fresh_scenarios() {
+    let first = run("capam", 1);
+    let dir = tempfile::tempdir().expect("dir");
+    let path = dir.path().join("ppo.ckpt");
+    first.checkpoint().expect("ckpt").save(&path).expect("save");
+    assert!(PpoCheckpoint::is_ppo(&path).expect("read"));
+    let imitation = dir.path().join("init.ckpt");
+    init("capam").save(&imitation).expect("save");
+    assert!(!PpoCheckpoint::is_ppo(&imitation).expect("read"));
+    let settings = PpoConfig {
+        episodes: 3,
+        lr: 5e-4,
+        cells: vec!["capamtd:12x2".parse().expect("cell")],
+        ..ppo()
+    };
+    let mut next = Ppo::continued(
+        PpoCheckpoint::load(&path).expect("load"),
+        settings.clone(),
+        "ppo.ckpt".into(),
+    )
+    .expect("continued");
+    // The run goes on: its weights, moments, count and curve; the optimiser takes the new rate.
+    assert_eq!(next.iteration, 1);
+    assert_eq!(
+        next.net.weights().expect("w"),
+        first.net.weights().expect("w")
+    );
+    assert_eq!(next.adam.m, first.adam.m);
+    assert_eq!(next.adam.lr, 5e-4);
+    assert_eq!(next.curve, first.curve);
+    assert_eq!(next.stages.len(), 1);
+    assert_eq!(
+        (next.stages[0].until, &next.stages[0].init),
+        (1, &"test".to_string())
+    );
+    assert_eq!(next.stages[0].ppo, ppo());
+    assert_eq!(next.stage_start(), 2);
+    // Its rollouts are the run's next ones (after the first stage's 2), in its own cells.
+    assert_eq!(next.first_rollout(), 2);
+    let expected = rollouts(&next.net, &next.config, &settings, 2).expect("rollouts");
+    next.iterate().expect("iterate");
+    assert_eq!(next.iteration, 2);
+    let seeds: Vec<u64> = next.last.iter().map(|r| r.scenario_seed).collect();
+    assert_eq!(
+        seeds,
+        [ROLLOUT_SEED + 2, ROLLOUT_SEED + 3, ROLLOUT_SEED + 4]
+    );
+    assert_eq!(format!("{:?}", next.last), format!("{:?}", expected));
+    let robots = next.last[0].steps.iter().map(|s| s.robot + 1).max();
+    assert_eq!(robots, Some(2), "the stage's cell has 2 robots");
+    assert_eq!(next.first_rollout(), 5);
+    // The stage is in the checkpoint, and a resumed run keeps it.
+    next.checkpoint().expect("ckpt").save(&path).expect("save");
+    let back = Ppo::resume(PpoCheckpoint::load(&path).expect("load")).expect("resume");
+    assert_eq!(back.stages, next.stages);
+    assert_eq!((back.ppo.episodes, back.first_rollout()), (3, 5));
+}
+
+#[test]
+fn a_version_5_checkpoint_reads_as_a_run_of_one_stage() {
+    let first = run("capam", 1);
+    let c = first.checkpoint().expect("ckpt");
+    // Version 5 is version 6 without `stages` (postcard writes a struct as its fields in
+    // order, as a tuple).
+    let v5 = postcard::to_stdvec(&(
+        PPO_CHECKPOINT_FORMAT_V5,
+        &c.config,
+        &c.ppo,
+        &c.init,
+        c.iteration,
+        &c.weights,
+        &c.adam,
+        &c.critic,
+        &c.critic_adam,
+        &c.curve,
+    ))
+    .expect("v5");
+    let dir = tempfile::tempdir().expect("dir");
+    let path = dir.path().join("v5.ckpt");
+    std::fs::write(&path, v5).expect("write");
+    assert!(PpoCheckpoint::is_ppo(&path).expect("read"));
+    let back = PpoCheckpoint::load(&path).expect("v5 loads");
+    assert_eq!(back.format, PPO_CHECKPOINT_FORMAT);
+    assert!(back.stages.is_empty());
+    assert_eq!((back.iteration, &back.weights), (1, &c.weights));
+    assert_eq!(back.adam.m, c.adam.m);
+}
+
+#[test]
 fn gae_matches_the_hand_computation() {
     // Three decisions, reward 0.5 at the end, gamma 1, lambda 0.5.
     let (adv, ret) = gae(&[0.0, 0.0, 0.5], &[0.2, 0.3, 0.4], 1.0, 0.5);
@@ -167,7 +256,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
         log_every: 1,
         checkpoint_every: 1,
         keep_checkpoints: false,
-        init: Some(init_path),
+        init: Some(init_path.clone()),
         iterations: 1,
         episodes: 1,
         epsilon: 0.2,
@@ -200,6 +289,53 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
     args.eval = 0;
     let report = crate::cli::run(&args, "mrta train --method ppo --resume").expect("resume");
     assert_eq!(report.steps, 2);
+    // --init with that PPO checkpoint: a new stage (other worlds) up to --iterations in all,
+    // and the card tells the stages apart.
+    args.resume = None;
+    args.init = Some(dir.path().join("ppo.ckpt"));
+    args.cells = vec!["capamtd:12x2".parse().expect("cell")];
+    let staged = dir.path().join("staged.onnx");
+    args.out = staged.clone();
+    let err = crate::cli::run(&args, "mrta train").expect_err("no iterations left");
+    assert!(
+        format!("{err:#}").contains("already run 2 iterations"),
+        "{err:#}"
+    );
+    args.iterations = 3;
+    let report = crate::cli::run(&args, "mrta train --init ppo.ckpt").expect("new stage");
+    assert_eq!(report.steps, 3);
+    let (m, _) = mrta_policy::tools::read_model(&staged).expect("onnx");
+    let card = |k: &str| {
+        m.metadata_props
+            .iter()
+            .find(|p| p.key == k)
+            .map(|p| p.value.clone())
+            .unwrap_or_default()
+    };
+    assert_eq!(card("mrta.train.init"), "init.ckpt");
+    assert_eq!(
+        card("mrta.train.stages"),
+        "1-2 from init.ckpt; 3-3 from ppo.ckpt"
+    );
+    let description = card("mrta.description");
+    assert!(
+        description.contains("3 iterations in 2 stages (iterations 1-2: 1 episodes each")
+            && description.contains(
+                "3-3: 1 episodes each, entropy 0.01, lr 0.00003, on worlds of capamtd:12x2 in turn"
+            ),
+        "{description}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("staged.curve.csv"))
+            .expect("curve")
+            .lines()
+            .count(),
+        4,
+        "the curve goes on"
+    );
+    args.cells = Vec::new();
+    args.init = Some(init_path.clone());
+    args.out = out.clone();
     // --arch capam-busy runs the CapAM checkpoint's weights under the busy mask; a BiG-CAM
     // checkpoint's weights do not fit it.
     args.resume = None;
