@@ -279,6 +279,69 @@ fn resume_runs_only_the_missing_rows_and_ends_as_an_uninterrupted_run() {
 }
 
 #[test]
+fn resume_refuses_a_method_whose_policy_file_changed() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let file = dir.path().join("p.onnx");
+    std::fs::copy(policy("expert-incentive-bigcam.onnx"), &file).expect("copy");
+    let out = dir.path().join("out");
+    let with_p = format!("expert,p={}", s(&file));
+    let eval = |methods: &str, samples: &str, resume: bool| {
+        let mut args = vec![
+            "eval",
+            "--cells",
+            "10x2",
+            "--samples",
+            samples,
+            "--engine",
+            "local",
+            "--methods",
+            methods,
+            "--out",
+            s(&out),
+        ];
+        if resume {
+            args.push("--resume");
+        }
+        mrta_bounded(&args)
+    };
+    ok(&eval(&with_p, "1", false));
+    let recorded = json(&out.join("methods.json"));
+    assert_eq!(recorded["format"], "mrta-eval-methods/1");
+    let sha = recorded["methods"][1]["files"][0]["sha256"]
+        .as_str()
+        .expect("sha256")
+        .to_string();
+    assert_eq!(sha.len(), 64);
+    assert_eq!(recorded["methods"][0]["files"], serde_json::json!([]));
+    assert_eq!(
+        json(&out.join("summary.json"))["methods"][1]["files"][0]["sha256"],
+        sha.as_str()
+    );
+    // The same file resumes.
+    ok(&eval(&with_p, "2", true));
+    // Another network under the same label and path: refused, results.csv left alone.
+    let before = std::fs::read(out.join("results.csv")).expect("csv");
+    std::fs::copy(policy("capam-ppo-50x6.onnx"), &file).expect("copy");
+    let refused = eval(&with_p, "3", true);
+    assert!(!refused.status.success());
+    let msg = text(&refused);
+    assert!(
+        msg.contains("method p:") && msg.contains("mix two policies") && msg.contains(&sha[..12]),
+        "{msg}"
+    );
+    assert_eq!(std::fs::read(out.join("results.csv")).expect("csv"), before);
+    // A run of an older build (no methods.json) is resumed on trust, with a note.
+    std::fs::remove_file(out.join("methods.json")).expect("rm");
+    let trusted = eval(&with_p, "3", true);
+    ok(&trusted);
+    assert!(
+        text(&trusted).contains("no methods.json"),
+        "{}",
+        text(&trusted)
+    );
+}
+
+#[test]
 fn bad_input_is_refused_before_any_episode_naming_it_and_writes_nothing() {
     let dir = tempfile::tempdir().expect("temp dir");
     let empty = dir.path().join("empty");

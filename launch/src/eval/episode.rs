@@ -60,6 +60,18 @@ impl Method {
         matches!(self.kind, Kind::Exact)
     }
 
+    /// The policy files it loaded, as (path, sha256), each once (none for a built-in rule).
+    pub fn files(&self) -> Vec<(String, String)> {
+        match &self.kind {
+            Kind::Policy(spec) => spec
+                .files()
+                .into_iter()
+                .map(|f| (f.path, f.sha256))
+                .collect(),
+            Kind::Exact | Kind::Lookahead(_) => Vec::new(),
+        }
+    }
+
     /// Refuses a per-robot config that names a robot the cell does not have.
     pub fn check_robots(&self, robots: u32) -> anyhow::Result<()> {
         match &self.kind {

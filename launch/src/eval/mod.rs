@@ -122,12 +122,13 @@ pub struct EvalArgs {
     #[arg(long)]
     pub jobs: Option<usize>,
     /// Output folder: results.csv (a row per episode; the last column, `error`, is empty
-    /// unless the episode failed), summary.json (`mrta-eval/1`), report.md, report.html,
-    /// boxplots.svg.
+    /// unless the episode failed), methods.json (each method's policy files by sha256),
+    /// summary.json (`mrta-eval/1`), report.md, report.html, boxplots.svg.
     #[arg(long, default_value = "eval")]
     pub out: PathBuf,
     /// Keep the finished rows of an existing results.csv in --out and run only the rest
-    /// (rows with an error are run again). Give the same source, methods and seed.
+    /// (rows with an error are run again). Give the same source, methods and seed; a method
+    /// whose policy files differ (by sha256) from the ones in methods.json is refused.
     #[arg(long)]
     pub resume: bool,
     /// No progress line and no closing summary.
@@ -428,6 +429,120 @@ fn resumed(plan: &Plan, csv: &Path) -> anyhow::Result<BTreeMap<Job, Row>> {
     Ok(kept)
 }
 
+/// A method as summary.json and methods.json record it: label, policy, files by content.
+fn method_spec(m: &Method) -> summary::MethodSpec {
+    summary::MethodSpec {
+        label: m.label.clone(),
+        policy: m.policy.clone(),
+        files: m
+            .files()
+            .into_iter()
+            .map(|(path, sha256)| summary::MethodFile { path, sha256 })
+            .collect(),
+    }
+}
+
+/// methods.json: written before the first episode, read by `--resume`.
+const METHODS_FORMAT: &str = "mrta-eval-methods/1";
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct MethodsFile {
+    format: String,
+    methods: Vec<MethodRecord>,
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct MethodRecord {
+    label: String,
+    policy: String,
+    files: Vec<summary::MethodFile>,
+}
+
+fn methods_file(plan: &Plan) -> MethodsFile {
+    MethodsFile {
+        format: METHODS_FORMAT.to_string(),
+        methods: plan
+            .methods
+            .iter()
+            .map(|m| {
+                let s = method_spec(m);
+                MethodRecord {
+                    label: s.label,
+                    policy: s.policy,
+                    files: s.files,
+                }
+            })
+            .collect(),
+    }
+}
+
+/// `--resume`: refuses to add rows of a method whose policy files are not the ones its kept
+/// rows were run with (methods.json of the earlier run; a run without it is taken on trust,
+/// with a note). The check is on the files' bytes: a file whose model card alone changed is
+/// refused too.
+fn check_methods(plan: &Plan, dir: &Path, quiet: bool) -> anyhow::Result<()> {
+    let path = dir.join("methods.json");
+    if !path.exists() {
+        if !quiet {
+            eprintln!(
+                "--resume: {} has no methods.json (a run of an older build): the kept rows' \
+                 policy files cannot be checked against this run's",
+                dir.display()
+            );
+        }
+        return Ok(());
+    }
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("--resume: cannot read {}", path.display()))?;
+    let earlier: MethodsFile = serde_json::from_str(&text)
+        .ok()
+        .filter(|m: &MethodsFile| m.format == METHODS_FORMAT)
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "--resume: {} is not a {METHODS_FORMAT} file",
+                path.display()
+            )
+        })?;
+    let now = methods_file(plan);
+    for m in &now.methods {
+        let Some(before) = earlier.methods.iter().find(|b| b.label == m.label) else {
+            continue;
+        };
+        let sha = |files: &[summary::MethodFile]| -> Vec<String> {
+            files.iter().map(|f| f.sha256.clone()).collect()
+        };
+        if sha(&before.files) != sha(&m.files) {
+            let show = |files: &[summary::MethodFile]| -> String {
+                if files.is_empty() {
+                    "no file".to_string()
+                } else {
+                    files
+                        .iter()
+                        .map(|f| {
+                            format!(
+                                "{} (sha256 {})",
+                                f.path,
+                                &f.sha256[..12.min(f.sha256.len())]
+                            )
+                        })
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                }
+            };
+            bail!(
+                "--resume: method {}: its rows in {} were run with {}, and it is now {}: the \
+                 results would mix two policies; evaluate it into another --out, or under another \
+                 label",
+                m.label,
+                dir.display(),
+                show(&before.files),
+                show(&m.files)
+            );
+        }
+    }
+    Ok(())
+}
+
 /// The CSV text of these rows, in plan order.
 fn csv_text(rows: &BTreeMap<Job, Row>) -> String {
     let mut text = rows::header();
@@ -469,6 +584,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         );
     }
     let mut done = if args.resume {
+        check_methods(&plan, &args.out, args.quiet)?;
         resumed(&plan, &csv)?
     } else {
         BTreeMap::new()
@@ -503,6 +619,9 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create --out {}", args.out.display()))?;
     write_atomic(&csv, csv_text(&done))?;
+    let methods =
+        serde_json::to_string_pretty(&methods_file(&plan)).context("cannot encode methods.json")?;
+    write_atomic(&args.out.join("methods.json"), format!("{methods}\n"))?;
     let kept = done.len();
     let all = plan.jobs();
     let mut todo: Vec<Job> = all
@@ -644,14 +763,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             .unwrap_or(0),
         seed: args.seed,
         first_seed: grid::sample_seed(args.seed, 0),
-        methods: plan
-            .methods
-            .iter()
-            .map(|m| summary::MethodSpec {
-                label: m.label.clone(),
-                policy: m.policy.clone(),
-            })
-            .collect(),
+        methods: plan.methods.iter().map(method_spec).collect(),
     };
     let cells: Vec<String> = plan.cells.iter().map(|c| c.name.clone()).collect();
     let rows: Vec<Row> = done.into_values().collect();
@@ -667,7 +779,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     if !args.quiet {
         println!(
             "{} episodes ({kept} kept, {ran} run), {failed_total} failed; wrote {}: results.csv, \
-             summary.json, report.md, report.html, boxplots.svg",
+             methods.json, summary.json, report.md, report.html, boxplots.svg",
             rows.len(),
             args.out.display()
         );

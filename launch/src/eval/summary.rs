@@ -15,6 +15,15 @@ pub const FORMAT: &str = "mrta-eval/1";
 pub struct MethodSpec {
     pub label: String,
     pub policy: String,
+    /// The policy files it loaded (none for a built-in rule).
+    pub files: Vec<MethodFile>,
+}
+
+/// A policy file a method loaded, by content.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
+pub struct MethodFile {
+    pub path: String,
+    pub sha256: String,
 }
 
 /// How the evaluation was set up.
