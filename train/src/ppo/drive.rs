@@ -41,6 +41,34 @@ fn rearchitect(config: &mut TrainConfig, arch: Option<&str>, path: &Path) -> any
     Ok(())
 }
 
+/// What the model card says of an imitation checkpoint PPO starts from: its file, its
+/// architecture, its teacher and worlds, e.g. `capam-busy.ckpt: capam taught by
+/// lookahead-busy:4 on bigcam cells 50x6, 100x12`.
+fn imitation_text(c: &Checkpoint, path: &Path) -> String {
+    let worlds = if c.cells.is_empty() {
+        format!("{} {}x{}", c.config.preset, c.config.tasks, c.config.robots)
+    } else {
+        let cells: Vec<String> = c.cells.iter().map(|c| c.to_string()).collect();
+        format!("{} cells {}", c.config.preset, cells.join(", "))
+    };
+    let follow = c
+        .follow
+        .as_deref()
+        .map(|f| {
+            format!(
+                ", in the states of {}",
+                crate::output::card_file(Path::new(f))
+            )
+        })
+        .unwrap_or_default();
+    format!(
+        "{}: {} taught by {} on {worlds}{follow}",
+        crate::output::card_file(path),
+        c.config.arch,
+        c.teacher
+    )
+}
+
 /// The PPO settings of the command line for a network of `config`.
 fn ppo_config(args: &TrainArgs, config: &TrainConfig) -> anyhow::Result<PpoConfig> {
     let arch = config.arch()?;
@@ -104,7 +132,14 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 Ppo::continued(c, ppo, crate::output::card_file(path))?
             } else {
                 let mut c = Checkpoint::load(path)?;
+                let taught = imitation_text(&c, path);
+                let before = c.config.arch.clone();
                 rearchitect(&mut c.config, args.arch.as_deref(), path)?;
+                let init = if c.config.arch == before {
+                    taught
+                } else {
+                    format!("{taught}, its weights run as {}", c.config.arch)
+                };
                 let ppo = ppo_config(args, &c.config)?;
                 eprintln!(
                     "PPO from {} (imitation step {}; {})",
@@ -112,7 +147,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                     c.step,
                     c.config.label()
                 );
-                Ppo::from_imitation(c, ppo, crate::output::card_file(path))?
+                Ppo::from_imitation(c, ppo, init)?
             }
         }
         (None, None) => anyhow::bail!("--method ppo needs --init IMITATION.ckpt (or --resume)"),

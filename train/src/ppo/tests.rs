@@ -312,10 +312,20 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
             .map(|p| p.value.clone())
             .unwrap_or_default()
     };
-    assert_eq!(card("mrta.train.init"), "init.ckpt");
+    assert_eq!(
+        card("mrta.train.init"),
+        "init.ckpt: capam taught by expert on bigcam 20x3"
+    );
     assert_eq!(
         card("mrta.train.stages"),
-        "1-2 from init.ckpt; 3-3 from ppo.ckpt"
+        "1-2 from init.ckpt: capam taught by expert on bigcam 20x3; 3-3 from ppo.ckpt"
+    );
+    assert!(
+        card("mrta.description").starts_with(
+            "capam direct policy: an imitation run (init.ckpt: capam taught by expert"
+        ),
+        "{}",
+        card("mrta.description")
     );
     let description = card("mrta.description");
     assert!(
@@ -347,6 +357,16 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
     let (m, _) = mrta_policy::tools::read_model(&busy).expect("onnx");
     let trained = mrta_policy::tools::trained_weights(&m).expect("trained");
     assert_eq!(trained.spec.arch, mrta_policy::arch::Arch::CapAmBusy);
+    let busy_init = m
+        .metadata_props
+        .iter()
+        .find(|p| p.key == "mrta.train.init")
+        .map(|p| p.value.clone())
+        .unwrap_or_default();
+    assert_eq!(
+        busy_init,
+        "init.ckpt: capam taught by expert on bigcam 20x3, its weights run as capam-busy"
+    );
     let bigcam = dir.path().join("bigcam.ckpt");
     init("bigcam").save(&bigcam).expect("save");
     args.init = Some(bigcam);
