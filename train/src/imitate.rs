@@ -210,9 +210,8 @@ const CHECKPOINT_FORMAT_V2: &str = "mrta-train-checkpoint-2";
 /// `current` without the version number). The format string is a checkpoint's first field,
 /// read alone: the rest of an older file would be misread, not refused.
 pub fn refuse_other_version(bytes: &[u8], path: &Path, current: &str) -> anyhow::Result<()> {
-    let family = current.trim_end_matches(|c: char| c.is_ascii_digit());
-    if let Ok((format, _)) = postcard::take_from_bytes::<String>(bytes) {
-        if format != current && format.starts_with(family) {
+    if let Some(format) = leading_format(bytes) {
+        if format != current && format.starts_with(format_family(current)) {
             anyhow::bail!(
                 "checkpoint {}: format {format:?}, this build reads {current:?} (a checkpoint \
                  of an older build: resume it with that build, or train again)",
@@ -223,6 +222,18 @@ pub fn refuse_other_version(bytes: &[u8], path: &Path, current: &str) -> anyhow:
     Ok(())
 }
 
+/// A checkpoint's first field, its format string (`None` if the bytes do not start with one).
+pub fn leading_format(bytes: &[u8]) -> Option<String> {
+    postcard::take_from_bytes::<String>(bytes)
+        .ok()
+        .map(|(f, _)| f)
+}
+
+/// A format's family: the format string without its version number.
+pub fn format_family(format: &str) -> &str {
+    format.trim_end_matches(|c: char| c.is_ascii_digit())
+}
+
 impl Checkpoint {
     pub fn load(path: &Path) -> anyhow::Result<Checkpoint> {
         let bytes = mrta_common::files::read_bounded(
@@ -230,17 +241,17 @@ impl Checkpoint {
             mrta_common::files::POLICY_FILE_MAX,
             "checkpoint",
         )?;
-        let format = postcard::take_from_bytes::<String>(&bytes).map(|(f, _)| f);
+        let format = leading_format(&bytes);
         let older = |version: &str, e: postcard::Error| {
             anyhow::anyhow!("checkpoint {}: not a {version} file ({e})", path.display())
         };
         match format.as_deref() {
-            Ok(CHECKPOINT_FORMAT_V2) => {
+            Some(CHECKPOINT_FORMAT_V2) => {
                 let c: CheckpointV2 =
                     postcard::from_bytes(&bytes).map_err(|e| older(CHECKPOINT_FORMAT_V2, e))?;
                 return Ok(CheckpointV3::from(c).into());
             }
-            Ok(CHECKPOINT_FORMAT_V3) => {
+            Some(CHECKPOINT_FORMAT_V3) => {
                 let c: CheckpointV3 =
                     postcard::from_bytes(&bytes).map_err(|e| older(CHECKPOINT_FORMAT_V3, e))?;
                 return Ok(c.into());

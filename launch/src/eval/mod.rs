@@ -448,31 +448,13 @@ const METHODS_FORMAT: &str = "mrta-eval-methods/1";
 #[derive(serde::Serialize, serde::Deserialize)]
 struct MethodsFile {
     format: String,
-    methods: Vec<MethodRecord>,
-}
-
-#[derive(serde::Serialize, serde::Deserialize)]
-struct MethodRecord {
-    label: String,
-    policy: String,
-    files: Vec<summary::MethodFile>,
+    methods: Vec<summary::MethodSpec>,
 }
 
 fn methods_file(plan: &Plan) -> MethodsFile {
     MethodsFile {
         format: METHODS_FORMAT.to_string(),
-        methods: plan
-            .methods
-            .iter()
-            .map(|m| {
-                let s = method_spec(m);
-                MethodRecord {
-                    label: s.label,
-                    policy: s.policy,
-                    files: s.files,
-                }
-            })
-            .collect(),
+        methods: plan.methods.iter().map(method_spec).collect(),
     }
 }
 

@@ -11,7 +11,7 @@ use super::stats::{self, Describe};
 
 pub const FORMAT: &str = "mrta-eval/1";
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct MethodSpec {
     pub label: String,
     pub policy: String,

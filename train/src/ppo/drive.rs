@@ -5,7 +5,7 @@ use std::path::Path;
 
 use mrta_policy::arch::Arch;
 
-use super::{curve_csv, Ppo, PpoCheckpoint, PpoConfig, ROLLOUT_SEED};
+use super::{curve_csv, Ppo, PpoCheckpoint, PpoConfig, StageSpan, ROLLOUT_SEED};
 use crate::cli::TrainArgs;
 use crate::imitate::{Checkpoint, TrainConfig};
 use crate::output::{self, sibling, write_policy, Card, Report};
@@ -174,13 +174,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
     let p = &run.ppo;
     let centred = c.arch == Arch::BigCamResidualCentred.name();
     // Each stage's settings: one stage reads as before stages existed.
-    let mut stages: Vec<(u64, u64, &PpoConfig)> = Vec::new();
-    let mut from = 1;
-    for st in &run.stages {
-        stages.push((from, st.until, &st.ppo));
-        from = st.until + 1;
-    }
-    stages.push((from, run.iteration, p));
+    let stages = run.stage_spans();
     let settings = |s: &PpoConfig| {
         format!(
             "entropy {}, lr {}{}",
@@ -201,7 +195,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
         let cells: Vec<String> = s.cells.iter().map(|c| c.to_string()).collect();
         format!("worlds of {} in turn", cells.join(", "))
     };
-    let schedule = if let [(_, _, s)] = stages[..] {
+    let schedule = if let [StageSpan { ppo: s, .. }] = stages[..] {
         format!(
             "{} iterations of {} episodes, reward the completion rate less the expert's on the \
              same scenario, clip {}, GAE gamma {} lambda {}, {}",
@@ -215,18 +209,25 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
     } else {
         let parts: Vec<String> = stages
             .iter()
-            .map(|&(a, b, s)| {
-                format!(
-                    "iterations {a}-{b}: {} episodes each, {}{}",
-                    s.episodes,
-                    settings(s),
-                    if s.cells.is_empty() {
-                        String::new()
-                    } else {
-                        format!(", on {}", worlds(s))
-                    }
-                )
-            })
+            .map(
+                |&StageSpan {
+                     first,
+                     last,
+                     ppo: s,
+                     ..
+                 }| {
+                    format!(
+                        "iterations {first}-{last}: {} episodes each, {}{}",
+                        s.episodes,
+                        settings(s),
+                        if s.cells.is_empty() {
+                            String::new()
+                        } else {
+                            format!(", on {}", worlds(s))
+                        }
+                    )
+                },
+            )
             .collect();
         format!(
             "{} iterations in {} stages ({}), reward the completion rate less the expert's on \
@@ -239,7 +240,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             p.lambda
         )
     };
-    let first_init = run.stages.first().map_or(&run.init, |s| &s.init);
+    let first_init = stages[0].init;
     let card = Card {
         name: format!("{}-ppo-{}-{}x{}", c.arch, c.preset, c.tasks, c.robots),
         description: format!(
@@ -272,21 +273,19 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             c.scenarios,
             ROLLOUT_SEED,
             ROLLOUT_SEED + run.first_rollout(),
-            match &stages[..] {
-                [(_, _, s)] if !s.cells.is_empty() => format!(" on {}", worlds(s)),
+            match stages[..] {
+                [StageSpan { ppo: s, .. }] if !s.cells.is_empty() => format!(" on {}", worlds(s)),
                 _ => String::new(),
             }
         ),
         command,
         method: "ppo",
-        train: std::iter::once(("init", first_init.clone()))
-            .chain((!run.stages.is_empty()).then(|| {
+        train: std::iter::once(("init", first_init.to_string()))
+            .chain((stages.len() > 1).then(|| {
                 // The checkpoint each stage started from.
-                let inits = run.stages.iter().map(|s| &s.init).chain([&run.init]);
                 let parts: Vec<String> = stages
                     .iter()
-                    .zip(inits)
-                    .map(|(&(a, b, _), init)| format!("{a}-{b} from {init}"))
+                    .map(|s| format!("{}-{} from {}", s.first, s.last, s.init))
                     .collect();
                 ("stages", parts.join("; "))
             }))

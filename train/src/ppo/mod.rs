@@ -311,9 +311,7 @@ impl PpoCheckpoint {
             mrta_common::files::POLICY_FILE_MAX,
             "checkpoint",
         )?;
-        if postcard::take_from_bytes::<String>(&bytes)
-            .is_ok_and(|(f, _)| f == PPO_CHECKPOINT_FORMAT_V5)
-        {
+        if crate::imitate::leading_format(&bytes).as_deref() == Some(PPO_CHECKPOINT_FORMAT_V5) {
             let c: PpoCheckpointV5 = postcard::from_bytes(&bytes).map_err(|e| {
                 anyhow::anyhow!(
                     "checkpoint {}: not a {PPO_CHECKPOINT_FORMAT_V5} file ({e})",
@@ -348,9 +346,19 @@ impl PpoCheckpoint {
             mrta_common::files::POLICY_FILE_MAX,
             "checkpoint",
         )?;
-        let family = PPO_CHECKPOINT_FORMAT.trim_end_matches(|c: char| c.is_ascii_digit());
-        Ok(postcard::take_from_bytes::<String>(&bytes).is_ok_and(|(f, _)| f.starts_with(family)))
+        let family = crate::imitate::format_family(PPO_CHECKPOINT_FORMAT);
+        Ok(crate::imitate::leading_format(&bytes).is_some_and(|f| f.starts_with(family)))
     }
+}
+
+/// A stage of a run as the model card tells it (`Ppo::stage_spans`).
+#[derive(Clone, Copy, Debug)]
+pub struct StageSpan<'a> {
+    pub first: u64,
+    pub last: u64,
+    pub ppo: &'a PpoConfig,
+    /// The checkpoint it started from.
+    pub init: &'a str,
 }
 
 /// A PPO run in progress.
@@ -454,21 +462,39 @@ impl Ppo {
         })
     }
 
-    /// The number over the run of the next iteration's first rollout: the earlier stages'
-    /// rollouts, then this stage's `episodes` per iteration.
-    pub fn first_rollout(&self) -> u64 {
-        let mut n = 0;
-        let mut until = 0;
-        for s in &self.stages {
-            n += (s.until - until) * s.ppo.episodes as u64;
-            until = s.until;
+    /// Every stage of the run so far, the current one last: its iterations (counted from 1;
+    /// the current stage's last is the run's count, so it may be empty), settings and start.
+    pub fn stage_spans(&self) -> Vec<StageSpan<'_>> {
+        let mut spans = Vec::with_capacity(self.stages.len() + 1);
+        let mut first = 1;
+        let finished = self
+            .stages
+            .iter()
+            .map(|s| (s.until, &s.ppo, s.init.as_str()));
+        for (last, ppo, init) in finished.chain([(self.iteration, &self.ppo, self.init.as_str())]) {
+            spans.push(StageSpan {
+                first,
+                last,
+                ppo,
+                init,
+            });
+            first = last + 1;
         }
-        n + (self.iteration - until) * self.ppo.episodes as u64
+        spans
+    }
+
+    /// The number over the run of the next iteration's first rollout: each stage's
+    /// iterations times its `episodes`.
+    pub fn first_rollout(&self) -> u64 {
+        self.stage_spans()
+            .iter()
+            .map(|s| (s.last + 1 - s.first) * s.ppo.episodes as u64)
+            .sum()
     }
 
     /// The iteration (counted from 1) at which the current stage started.
     pub fn stage_start(&self) -> u64 {
-        self.stages.last().map_or(0, |s| s.until) + 1
+        self.stage_spans().last().map_or(1, |s| s.first)
     }
 
     pub fn seconds(&self) -> f64 {
