@@ -199,8 +199,7 @@ impl LoadedModel {
                 });
             }
         }
-        let plan = typed
-            .into_optimized()
+        let plan = optimise(typed)
             .map_err(tract_err("optimise the graph"))?
             .into_runnable()
             .map_err(tract_err("make the graph runnable"))?;
@@ -258,5 +257,43 @@ impl LoadedModel {
     /// Position of a contract output among the plan's outputs, if the file declares it.
     pub fn output(&self, o: Output) -> Option<usize> {
         self.interface.outputs.iter().position(|&x| x == o)
+    }
+}
+
+/// tract's optimisation (`into_optimized`: declutter, then codegen) without its declutter pass
+/// `ConcatThenEinsum`. That pass rewrites a product whose summed axis is a concatenation as one
+/// product per part plus their sum; for the GCAPS layers' `[H, H∘2, H∘3] W` (three parts of
+/// 128 on a 384 inner axis) the three thin products took 1.3-1.5x as long as the one product
+/// they replace (docs/policy.md, "One file by stage"). The mathematics is the same; the sums
+/// are in another order, so outputs may differ in the last bits of f32.
+pub(crate) fn optimise(mut typed: TypedModel) -> TractResult<TypedModel> {
+    let mut declutter = tract_onnx::tract_core::optim::Optimizer::declutter();
+    let before = declutter.passes.len();
+    declutter
+        .passes
+        .retain(|p| !format!("{p:?}").starts_with(SPLIT_PASS));
+    debug_assert_eq!(
+        declutter.passes.len() + 1,
+        before,
+        "tract names the pass {SPLIT_PASS}"
+    );
+    declutter.session().optimize(&mut typed)?;
+    typed.optimize()?;
+    Ok(typed)
+}
+
+/// The `Debug` name of the tract pass [`optimise`] leaves out (its type is private to tract).
+pub(crate) const SPLIT_PASS: &str = "ConcatThenEinsum";
+
+impl LoadedModel {
+    /// The names of the nodes of the optimised plan (for tests of what the optimiser did).
+    #[cfg(test)]
+    pub(crate) fn plan_node_names(&self) -> Vec<String> {
+        self.plan
+            .model()
+            .nodes()
+            .iter()
+            .map(|n| n.name.clone())
+            .collect()
     }
 }

@@ -116,6 +116,79 @@ fn shipped_policies_are_current() {
     LoadedModel::load(&path).expect("the shipped file loads");
 }
 
+/// The loader leaves out tract's `ConcatThenEinsum` pass (`model::optimise`): the GCAPS layers'
+/// product over `[H, H∘2, H∘3]` stays one product. The same file under tract's default
+/// optimisation is split (so the test would catch a tract that renamed the pass, or a loader
+/// that went back to `into_optimized`), and both plans compute the same outputs.
+#[test]
+fn the_loader_keeps_the_gcaps_product_whole() {
+    use tract_onnx::prelude::*;
+    let spec = ArchSpec {
+        arch: Arch::CapAm,
+        hyper: Hyper {
+            hidden: 16,
+            heads: 4,
+            ..Hyper::PAPER
+        },
+        tasks: Size::Fixed(10),
+        robots: Size::Fixed(3),
+        task_graph: crate::contract::TaskGraph::Feature,
+        seed: 5,
+    };
+    let proto = arch::build(&spec).expect("builds");
+    let split = |names: &[String]| {
+        names
+            .iter()
+            .filter(|n| n.contains(".concat-einsum-"))
+            .count()
+    };
+    let ours = load(&proto).plan_node_names();
+    assert_eq!(split(&ours), 0, "a product was split: {ours:?}");
+    let typed = tract_onnx::onnx()
+        .model_for_proto_model(&proto)
+        .and_then(|m| m.into_typed())
+        .expect("types");
+    let default = typed.clone().into_optimized().expect("optimises");
+    let names: Vec<String> = default.nodes().iter().map(|n| n.name.clone()).collect();
+    assert!(
+        split(&names) > 0,
+        "tract's default no longer splits: {names:?}"
+    );
+    let plans = [crate::model::optimise(typed).expect("optimises"), default]
+        .map(|m| m.into_runnable().expect("runnable"));
+    let inputs: TVec<TValue> = (0..plans[0].model().inputs.len())
+        .map(|i| {
+            let fact = plans[0].model().input_fact(i).expect("fact");
+            let shape: Vec<usize> = fact.shape.as_concrete().expect("fixed").to_vec();
+            let len: usize = shape.iter().product();
+            let v: Vec<f32> = (0..len).map(|j| ((j * 7 + i) % 17) as f32 / 17.0).collect();
+            Tensor::from_shape(&shape, &v)
+                .expect("tensor")
+                .into_tvalue()
+        })
+        .collect();
+    let outs = plans.map(|p| p.run(inputs.clone()).expect("runs"));
+    for (a, b) in outs[0].iter().zip(outs[1].iter()) {
+        let (a, b) = (
+            a.try_as_plain_ram()
+                .and_then(|v| v.as_slice::<f32>())
+                .expect("f32"),
+            b.try_as_plain_ram()
+                .and_then(|v| v.as_slice::<f32>())
+                .expect("f32"),
+        );
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(b) {
+            assert!(
+                x == y
+                    || (x - y).abs() <= 1e-5 * (1.0 + x.abs().max(y.abs()))
+                    || (x.is_nan() && y.is_nan()),
+                "{x} against {y}"
+            );
+        }
+    }
+}
+
 #[test]
 fn the_masked_softmax_sums_to_one_over_the_allowed_entries_only() {
     use crate::onnx_policy::MaskedSoftmax;
@@ -232,7 +305,8 @@ fn bench_concat_matmul_forms() {
         }
         let plan = tract_onnx::onnx()
             .model_for_proto_model(&proto)
-            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_typed())
+            .and_then(crate::model::optimise)
             .and_then(|m| m.into_runnable())
             .expect("tract plans it");
         let feed = || -> TVec<TValue> { inputs.iter().map(|t| t.clone().into_tvalue()).collect() };
@@ -263,6 +337,85 @@ fn bench_concat_matmul_forms() {
             .collect();
         println!(
             "{form:<16} tract median {:.1} us",
+            mrta_common::measure::median(&mut times) * 1e6
+        );
+    }
+}
+
+#[test]
+#[ignore]
+fn bench_matmul_orientation() {
+    use crate::contract::{Kind, TaskGraph};
+    use crate::writer::{Dim, GraphBuilder, Meta};
+    use tract_onnx::prelude::*;
+    let (n, h, k) = (50usize, 128usize, 1152usize);
+    let meta = Meta {
+        kind: Kind::Direct,
+        tasks: Size::Fixed(n),
+        robots: Size::Fixed(6),
+        task_graph: TaskGraph::Feature,
+        name: "lever".into(),
+        description: "lever".into(),
+        trained_on: "none".into(),
+        extra: Vec::new(),
+    };
+    let mut rng = crate::writer::InitRng::new(3);
+    let w: Vec<f32> = (0..k * h).map(|_| rng.uniform(0.1)).collect();
+    for form in ["x.w 3d", "x.w 2d", "wt.xt 3d", "wt.xt 2d"] {
+        let mut b = GraphBuilder::new(1);
+        let three = form.ends_with("3d");
+        let left = form.starts_with("x");
+        let (rows, inner) = if left { (n, k) } else { (k, n) };
+        let dims: Vec<Dim> = if three {
+            vec![
+                Dim::Fixed(1),
+                Dim::Fixed(rows as i64),
+                Dim::Fixed(inner as i64),
+            ]
+        } else {
+            vec![Dim::Fixed(rows as i64), Dim::Fixed(inner as i64)]
+        };
+        let x = b.input("x", &dims);
+        let y = if left {
+            let wt = b.tensor("w", &[k, h], w.clone());
+            b.matmul(&x, &wt)
+        } else {
+            let wt = b.tensor("w", &[h, k], w.clone());
+            b.matmul(&wt, &x)
+        };
+        let odims: Vec<Dim> = match (three, left) {
+            (true, true) => vec![Dim::Fixed(1), Dim::Fixed(n as i64), Dim::Fixed(h as i64)],
+            (false, true) => vec![Dim::Fixed(n as i64), Dim::Fixed(h as i64)],
+            (true, false) => vec![Dim::Fixed(1), Dim::Fixed(h as i64), Dim::Fixed(n as i64)],
+            (false, false) => vec![Dim::Fixed(h as i64), Dim::Fixed(n as i64)],
+        };
+        b.output(&y, "y", &odims);
+        let proto = b.finish("lever", &meta);
+        let plan = tract_onnx::onnx()
+            .model_for_proto_model(&proto)
+            .and_then(|m| m.into_typed())
+            .and_then(crate::model::optimise)
+            .and_then(|m| m.into_runnable())
+            .expect("tract plans it");
+        let shape: Vec<usize> = if three {
+            vec![1, rows, inner]
+        } else {
+            vec![rows, inner]
+        };
+        let v: Vec<f32> = (0..rows * inner)
+            .map(|i| ((i * 7) % 17) as f32 / 17.0)
+            .collect();
+        let input = Tensor::from_shape(&shape, &v).expect("tensor");
+        let mut times: Vec<f64> = (0..3000)
+            .map(|_| {
+                let inputs: TVec<TValue> = tvec![input.clone().into_tvalue()];
+                let t = std::time::Instant::now();
+                std::hint::black_box(plan.run(inputs).expect("runs"));
+                t.elapsed().as_secs_f64()
+            })
+            .collect();
+        println!(
+            "{form:<10} tract median {:.1} us",
             mrta_common::measure::median(&mut times) * 1e6
         );
     }
