@@ -803,3 +803,80 @@ fn a_busy_capam_never_waits_at_home_where_it_could_serve() {
         "{err:#}"
     );
 }
+
+#[test]
+fn an_averaged_file_holds_the_weighted_mean_of_the_parameters() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let shipped = |name: &str| {
+        std::path::PathBuf::from(format!(
+            "{}/../policies/{name}.onnx",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+    };
+    let (ppo, imitation) = (shipped("capam-ppo-50x6"), shipped("capam-imitation-50x6"));
+    let read = |p: &std::path::Path| {
+        let (m, _) = mrta_policy::tools::read_model(p).expect("onnx");
+        mrta_policy::tools::trained_weights(&m).expect("trained")
+    };
+    // A file averaged with itself is that file: the same weights bit for bit, the same decisions.
+    let same = dir.path().join("same.onnx");
+    mrta_policy::tools::average(&[ppo.clone(), ppo.clone()], None, &same).expect("average");
+    assert_eq!(read(&same).weights, read(&ppo).weights);
+    let env = small_env(Preset::Bigcam, 60, 6, 11);
+    assert_eq!(log_of(&env, &same), log_of(&env, &ppo));
+    // Weights 1 and 3: a quarter of the first and three quarters of the second, each
+    // parameter rounded once from f64.
+    let mean = dir.path().join("soup.onnx");
+    let text =
+        mrta_policy::tools::average(&[ppo.clone(), imitation.clone()], Some(&[1.0, 3.0]), &mean)
+            .expect("average");
+    assert!(
+        text.contains("the mean of 2 files of capam 50 x 6"),
+        "{text}"
+    );
+    let (a, b, m) = (read(&ppo), read(&imitation), read(&mean));
+    assert_ne!(a.weights, b.weights, "two different files");
+    for ((wa, wb), wm) in a.weights.iter().zip(&b.weights).zip(&m.weights) {
+        for ((x, y), z) in wa.iter().zip(wb).zip(wm) {
+            assert_eq!(*z, (0.25 * f64::from(*x) + 0.75 * f64::from(*y)) as f32);
+        }
+    }
+    assert_eq!((m.spec.arch, m.spec.hyper), (a.spec.arch, a.spec.hyper));
+    let card = |k: &str| {
+        m.metadata
+            .iter()
+            .find(|(key, _)| key == k)
+            .map(|(_, v)| v.clone())
+            .unwrap_or_default()
+    };
+    let from = card("mrta.averaged_from");
+    let sha =
+        |p: &std::path::Path| mrta_common::files::sha256_hex(&std::fs::read(p).expect("read"));
+    assert!(
+        from.contains(&format!(
+            "capam-ppo-50x6.onnx (sha256 {}) x 0.2500",
+            sha(&ppo)
+        )) && from.contains(&format!(
+            "capam-imitation-50x6.onnx (sha256 {}) x 0.7500",
+            sha(&imitation)
+        )),
+        "{from}"
+    );
+    assert_eq!(card("mrta.name"), "soup");
+    assert!(
+        !card("mrta.train.command").is_empty(),
+        "the first file's card is kept"
+    );
+    // Refused, and nothing written: another network, weights that are not one positive
+    // number per file.
+    let out = dir.path().join("refused.onnx");
+    let bigcam = shipped("bigcam-ppo-50x6");
+    let err = mrta_policy::tools::average(&[ppo.clone(), bigcam], None, &out).expect_err("refused");
+    assert!(format!("{err:#}").contains("another network"), "{err:#}");
+    for bad in [&[1.0, -1.0][..], &[1.0][..], &[1.0, f64::NAN][..]] {
+        let err = mrta_policy::tools::average(&[ppo.clone(), imitation.clone()], Some(bad), &out)
+            .expect_err("refused");
+        assert!(format!("{err:#}").contains("--weights"), "{err:#}");
+    }
+    assert!(!out.exists());
+}

@@ -50,6 +50,21 @@ pub enum PolicyCommand {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Write the element-wise weighted mean of the parameters of trained files of one
+    /// network (the same architecture, hyperparameters, sizes and task graph), e.g. two
+    /// checkpoints of one PPO run (weight averaging, a "model soup"). The card is the first
+    /// file's, with `mrta.averaged_from` naming every file, its sha256 and its weight.
+    Average {
+        /// Two or more trained `.onnx` files (written by `mrta train`).
+        #[arg(required = true, num_args = 2..)]
+        files: Vec<PathBuf>,
+        /// Each file's weight, comma-separated, in the files' order (positive; scaled to sum
+        /// to 1) [default: equal].
+        #[arg(long, value_delimiter = ',')]
+        weights: Option<Vec<f64>>,
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 /// `mrta policy bench`.
@@ -279,6 +294,11 @@ pub fn run(args: &PolicyArgs) -> anyhow::Result<()> {
             arch,
             out,
         } => tools::resize(file, *tasks, *robots, *arch, out)? + "\n",
+        PolicyCommand::Average {
+            files,
+            weights,
+            out,
+        } => tools::average(files, weights.as_deref(), out)? + "\n",
         PolicyCommand::Bench(b) => match &b.policy {
             Some(file) => tools::bench_file(file, b)?,
             None => tools::bench(b.decisions)?,

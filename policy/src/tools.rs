@@ -2,7 +2,7 @@
 //! calls. Measuring compute time is the one use of the wall clock here.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicU64;
 use std::sync::Arc;
 
@@ -436,6 +436,123 @@ pub fn trained_weights(model: &pb::ModelProto) -> anyhow::Result<Trained> {
 /// architectures do not depend on the sizes) and under `arch` (one with the same parameters),
 /// each the file's own where `None`; its model card kept with the new sizes and architecture
 /// and a line saying where it came from.
+/// `mrta policy average FILES --out F`: the element-wise weighted mean of the trained
+/// parameters of `files` (one network: architecture, hyperparameters, sizes, task graph and
+/// every parameter's shape alike), computed in f64 and rounded once to f32. `weights` (one per
+/// file, positive) are scaled to sum to 1; `None` weighs the files alike. The card is the first
+/// file's, renamed after `out`, with `mrta.averaged_from`.
+pub fn average(files: &[PathBuf], weights: Option<&[f64]>, out: &Path) -> anyhow::Result<String> {
+    anyhow::ensure!(files.len() >= 2, "give two or more files to average");
+    let weights: Vec<f64> = match weights {
+        None => vec![1.0; files.len()],
+        Some(w) => {
+            anyhow::ensure!(
+                w.len() == files.len(),
+                "--weights has {} values for {} files",
+                w.len(),
+                files.len()
+            );
+            if let Some(bad) = w.iter().find(|x| !(x.is_finite() && **x > 0.0)) {
+                anyhow::bail!("--weights: {bad} is not a positive number");
+            }
+            w.to_vec()
+        }
+    };
+    let total: f64 = weights.iter().sum();
+    let weights: Vec<f64> = weights.iter().map(|w| w / total).collect();
+    let mut read = Vec::with_capacity(files.len());
+    for file in files {
+        let (model, bytes) = read_model(file)?;
+        let trained = trained_weights(&model).with_context(|| format!("{}", file.display()))?;
+        read.push((trained, mrta_common::files::sha256_hex(&bytes)));
+    }
+    let (first, _) = &read[0];
+    let shapes = |t: &Trained| t.weights.iter().map(Vec::len).collect::<Vec<_>>();
+    for ((t, _), file) in read.iter().zip(files).skip(1) {
+        let (a, b) = (&first.spec, &t.spec);
+        anyhow::ensure!(
+            (a.arch, a.hyper, a.tasks, a.robots, a.task_graph)
+                == (b.arch, b.hyper, b.tasks, b.robots, b.task_graph)
+                && shapes(first) == shapes(t),
+            "{} is another network than {} ({} {} x {} against {} {} x {}, or other \
+             hyperparameters, task graph or parameter shapes): only files of one network average",
+            file.display(),
+            files[0].display(),
+            b.arch.name(),
+            b.tasks,
+            b.robots,
+            a.arch.name(),
+            a.tasks,
+            a.robots
+        );
+    }
+    let mean: Vec<Vec<f32>> = (0..first.weights.len())
+        .map(|p| {
+            (0..first.weights[p].len())
+                .map(|i| {
+                    let v: f64 = read
+                        .iter()
+                        .zip(&weights)
+                        .map(|((t, _), w)| w * f64::from(t.weights[p][i]))
+                        .sum();
+                    v as f32
+                })
+                .collect()
+        })
+        .collect();
+    let spec = first.spec;
+    let mut model = arch::build_trained(&spec, mean)
+        .map_err(|e| anyhow::anyhow!("the averaged weights do not fit the network (a bug): {e}"))?;
+    for (key, value) in &first.metadata {
+        if !matches!(
+            key.as_str(),
+            "mrta.tasks" | "mrta.robots" | "mrta.contract" | "mrta.kind" | "mrta.arch"
+        ) {
+            writer::set_meta(&mut model, key, value);
+        }
+    }
+    let from: Vec<String> = read
+        .iter()
+        .zip(files)
+        .zip(&weights)
+        .map(|(((_, sha), file), w)| {
+            format!(
+                "{} (sha256 {sha}) x {w:.4}",
+                mrta_common::files::file_name(file)
+            )
+        })
+        .collect();
+    writer::set_meta(
+        &mut model,
+        "mrta.averaged_from",
+        &format!(
+            "{}: the element-wise weighted mean of their parameters; mrta.train.* describe the \
+             first file's run",
+            from.join(", ")
+        ),
+    );
+    if let Some(stem) = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .filter(|s| !s.is_empty())
+    {
+        writer::set_meta(&mut model, "mrta.name", &stem);
+    }
+    let encoded = writer::encode(&model);
+    LoadedModel::from_bytes(&encoded, &out.display().to_string())
+        .context("the averaged model does not load (a bug)")?;
+    writer::write(&model, out)?;
+    Ok(format!(
+        "wrote {} ({} bytes): the mean of {} files of {} {} x {}",
+        out.display(),
+        encoded.len(),
+        files.len(),
+        spec.arch.name(),
+        spec.tasks,
+        spec.robots
+    ))
+}
+
 pub fn resize(
     file: &Path,
     tasks: Option<Size>,
