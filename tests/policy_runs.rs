@@ -867,6 +867,17 @@ fn an_averaged_file_holds_the_weighted_mean_of_the_parameters() {
         !card("mrta.train.command").is_empty(),
         "the first file's card is kept"
     );
+    assert!(
+        card("mrta.description")
+            .starts_with("the element-wise weighted mean of the parameters of 2 files"),
+        "{}",
+        card("mrta.description")
+    );
+    assert!(
+        m.metadata.iter().all(|(k, _)| k != "mrta.train.held_out"),
+        "the first file's held-out figures measured other weights"
+    );
+    assert!(a.metadata.iter().any(|(k, _)| k == "mrta.train.held_out"));
     // Refused, and nothing written: another network, weights that are not one positive
     // number per file.
     let out = dir.path().join("refused.onnx");

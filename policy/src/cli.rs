@@ -53,7 +53,8 @@ pub enum PolicyCommand {
     /// Write the element-wise weighted mean of the parameters of trained files of one
     /// network (the same architecture, hyperparameters, sizes and task graph), e.g. two
     /// checkpoints of one PPO run (weight averaging, a "model soup"). The card is the first
-    /// file's, with `mrta.averaged_from` naming every file, its sha256 and its weight.
+    /// file's, with `mrta.averaged_from` naming every file, its sha256 and its weight, and
+    /// without the first file's held-out figures (measure the new file with `mrta eval`).
     Average {
         /// Two or more trained `.onnx` files (written by `mrta train`).
         #[arg(required = true, num_args = 2..)]

@@ -440,7 +440,9 @@ pub fn trained_weights(model: &pb::ModelProto) -> anyhow::Result<Trained> {
 /// parameters of `files` (one network: architecture, hyperparameters, sizes, task graph and
 /// every parameter's shape alike), computed in f64 and rounded once to f32. `weights` (one per
 /// file, positive) are scaled to sum to 1; `None` weighs the files alike. The card is the first
-/// file's, renamed after `out`, with `mrta.averaged_from`.
+/// file's, renamed after `out`, with `mrta.averaged_from`, its description prefixed with what
+/// the file is, and without its held-out figures (`mrta.train.held_out` measured the first
+/// file's weights, not these).
 pub fn average(files: &[PathBuf], weights: Option<&[f64]>, out: &Path) -> anyhow::Result<String> {
     anyhow::ensure!(files.len() >= 2, "give two or more files to average");
     let weights: Vec<f64> = match weights {
@@ -503,12 +505,27 @@ pub fn average(files: &[PathBuf], weights: Option<&[f64]>, out: &Path) -> anyhow
     let spec = first.spec;
     let mut model = arch::build_trained(&spec, mean)
         .map_err(|e| anyhow::anyhow!("the averaged weights do not fit the network (a bug): {e}"))?;
+    // The first file's card, but for its held-out figures: they measured other weights.
     for (key, value) in &first.metadata {
         if !matches!(
             key.as_str(),
-            "mrta.tasks" | "mrta.robots" | "mrta.contract" | "mrta.kind" | "mrta.arch"
+            "mrta.tasks"
+                | "mrta.robots"
+                | "mrta.contract"
+                | "mrta.kind"
+                | "mrta.arch"
+                | "mrta.train.held_out"
         ) {
-            writer::set_meta(&mut model, key, value);
+            let value = if key == "mrta.description" {
+                format!(
+                    "the element-wise weighted mean of the parameters of {} files of one network \
+                     (mrta.averaged_from); the first: {value}",
+                    files.len()
+                )
+            } else {
+                value.clone()
+            };
+            writer::set_meta(&mut model, key, &value);
         }
     }
     let from: Vec<String> = read
