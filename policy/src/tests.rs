@@ -223,6 +223,50 @@ fn the_masked_softmax_sums_to_one_over_the_allowed_entries_only() {
     assert!(MaskedSoftmax::new(&[f32::NEG_INFINITY, -1.0], |e| e == 0).is_none());
 }
 
+/// The card of the lever benchmarks' one-product graphs.
+fn lever_meta(tasks: usize) -> crate::writer::Meta {
+    crate::writer::Meta {
+        kind: crate::contract::Kind::Direct,
+        tasks: Size::Fixed(tasks),
+        robots: Size::Fixed(6),
+        task_graph: crate::contract::TaskGraph::Feature,
+        name: "lever".into(),
+        description: "lever".into(),
+        trained_on: "none".into(),
+        extra: Vec::new(),
+    }
+}
+
+/// tract's plan of a lever graph, optimised as the loader does.
+fn lever_plan(
+    proto: &tract_onnx::pb::ModelProto,
+) -> std::sync::Arc<tract_onnx::prelude::TypedSimplePlan> {
+    use tract_onnx::prelude::*;
+    tract_onnx::onnx()
+        .model_for_proto_model(proto)
+        .and_then(|m| m.into_typed())
+        .and_then(crate::model::optimise)
+        .and_then(|m| m.into_runnable())
+        .expect("tract plans it")
+}
+
+/// The median of `runs` runs of `plan` on `feed()`'s inputs (made outside the timing), in us.
+fn lever_median_us(
+    plan: &std::sync::Arc<tract_onnx::prelude::TypedSimplePlan>,
+    feed: &dyn Fn() -> tract_onnx::prelude::TVec<tract_onnx::prelude::TValue>,
+    runs: usize,
+) -> f64 {
+    let mut times: Vec<f64> = (0..runs)
+        .map(|_| {
+            let inputs = feed();
+            let t = std::time::Instant::now();
+            std::hint::black_box(plan.run(inputs).expect("runs"));
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    mrta_common::measure::median(&mut times) * 1e6
+}
+
 /// Issue 16's lever "one product over the whole concatenation": the GCAPS layer's
 /// `concat(9 x [1, 50, 128]) . W[1152, 128]` written three ways, timed in tract (medians of
 /// 2000 runs; the files also go to `$MRTA_LEVER_DIR`, if set, for onnxruntime):
@@ -230,20 +274,10 @@ fn the_masked_softmax_sums_to_one_over_the_allowed_entries_only() {
 #[test]
 #[ignore]
 fn bench_concat_matmul_forms() {
-    use crate::contract::{Kind, TaskGraph};
-    use crate::writer::{Dim, GraphBuilder, Meta};
+    use crate::writer::{Dim, GraphBuilder};
     use tract_onnx::prelude::*;
     let (n, h, parts) = (50usize, 128usize, 9usize);
-    let meta = Meta {
-        kind: Kind::Direct,
-        tasks: Size::Fixed(n),
-        robots: Size::Fixed(6),
-        task_graph: TaskGraph::Feature,
-        name: "lever".into(),
-        description: "lever".into(),
-        trained_on: "none".into(),
-        extra: Vec::new(),
-    };
+    let meta = lever_meta(n);
     let dims = [Dim::Fixed(1), Dim::Fixed(n as i64), Dim::Fixed(h as i64)];
     let mut rng = crate::writer::InitRng::new(3);
     let w: Vec<f32> = (0..parts * h * h).map(|_| rng.uniform(0.1)).collect();
@@ -303,12 +337,7 @@ fn bench_concat_matmul_forms() {
             )
             .expect("write");
         }
-        let plan = tract_onnx::onnx()
-            .model_for_proto_model(&proto)
-            .and_then(|m| m.into_typed())
-            .and_then(crate::model::optimise)
-            .and_then(|m| m.into_runnable())
-            .expect("tract plans it");
+        let plan = lever_plan(&proto);
         let feed = || -> TVec<TValue> { inputs.iter().map(|t| t.clone().into_tvalue()).collect() };
         let out = plan.run(feed()).expect("runs");
         let y: Vec<f32> = out[0]
@@ -327,38 +356,24 @@ fn bench_concat_matmul_forms() {
                 assert!(d < 1e-3, "{form} computes another product: max |diff| {d}");
             }
         }
-        let mut times: Vec<f64> = (0..2000)
-            .map(|_| {
-                let inputs = feed();
-                let t = std::time::Instant::now();
-                std::hint::black_box(plan.run(inputs).expect("runs"));
-                t.elapsed().as_secs_f64()
-            })
-            .collect();
         println!(
             "{form:<16} tract median {:.1} us",
-            mrta_common::measure::median(&mut times) * 1e6
+            lever_median_us(&plan, &feed, 2000)
         );
     }
 }
 
+/// Issue 16: the bare `[1, 50, 1152] x [1152, 128]` product (no Concat in front), with and
+/// without the batch axis, and transposed (`[128, 1152] x [1152, 50]`), timed in tract as the
+/// loader optimises it (medians of 3000 runs):
+/// `cargo test -p mrta-policy --release -- --ignored --nocapture bench_matmul_orientation`.
 #[test]
 #[ignore]
 fn bench_matmul_orientation() {
-    use crate::contract::{Kind, TaskGraph};
-    use crate::writer::{Dim, GraphBuilder, Meta};
+    use crate::writer::{Dim, GraphBuilder};
     use tract_onnx::prelude::*;
     let (n, h, k) = (50usize, 128usize, 1152usize);
-    let meta = Meta {
-        kind: Kind::Direct,
-        tasks: Size::Fixed(n),
-        robots: Size::Fixed(6),
-        task_graph: TaskGraph::Feature,
-        name: "lever".into(),
-        description: "lever".into(),
-        trained_on: "none".into(),
-        extra: Vec::new(),
-    };
+    let meta = lever_meta(n);
     let mut rng = crate::writer::InitRng::new(3);
     let w: Vec<f32> = (0..k * h).map(|_| rng.uniform(0.1)).collect();
     for form in ["x.w 3d", "x.w 2d", "wt.xt 3d", "wt.xt 2d"] {
@@ -391,12 +406,7 @@ fn bench_matmul_orientation() {
         };
         b.output(&y, "y", &odims);
         let proto = b.finish("lever", &meta);
-        let plan = tract_onnx::onnx()
-            .model_for_proto_model(&proto)
-            .and_then(|m| m.into_typed())
-            .and_then(crate::model::optimise)
-            .and_then(|m| m.into_runnable())
-            .expect("tract plans it");
+        let plan = lever_plan(&proto);
         let shape: Vec<usize> = if three {
             vec![1, rows, inner]
         } else {
@@ -406,17 +416,10 @@ fn bench_matmul_orientation() {
             .map(|i| ((i * 7) % 17) as f32 / 17.0)
             .collect();
         let input = Tensor::from_shape(&shape, &v).expect("tensor");
-        let mut times: Vec<f64> = (0..3000)
-            .map(|_| {
-                let inputs: TVec<TValue> = tvec![input.clone().into_tvalue()];
-                let t = std::time::Instant::now();
-                std::hint::black_box(plan.run(inputs).expect("runs"));
-                t.elapsed().as_secs_f64()
-            })
-            .collect();
+        let feed = || -> TVec<TValue> { tvec![input.clone().into_tvalue()] };
         println!(
             "{form:<10} tract median {:.1} us",
-            mrta_common::measure::median(&mut times) * 1e6
+            lever_median_us(&plan, &feed, 3000)
         );
     }
 }

@@ -436,6 +436,42 @@ pub fn trained_weights(model: &pb::ModelProto) -> anyhow::Result<Trained> {
 /// architectures do not depend on the sizes) and under `arch` (one with the same parameters),
 /// each the file's own where `None`; its model card kept with the new sizes and architecture
 /// and a line saying where it came from.
+/// The card keys a rewritten file takes from its source: all but those the writer sets from the
+/// network itself (and `also_skip`), each value through `edit(key, value)`.
+fn carry_card(
+    model: &mut pb::ModelProto,
+    metadata: &[(String, String)],
+    also_skip: &[&str],
+    edit: impl Fn(&str, &str) -> String,
+) {
+    const OWN: [&str; 5] = [
+        "mrta.tasks",
+        "mrta.robots",
+        "mrta.contract",
+        "mrta.kind",
+        "mrta.arch",
+    ];
+    for (key, value) in metadata {
+        if !OWN.contains(&key.as_str()) && !also_skip.contains(&key.as_str()) {
+            writer::set_meta(model, key, &edit(key, value));
+        }
+    }
+}
+
+/// Names a rewritten file after `out` (the source's name may name its sizes), checks that it
+/// loads and writes it; returns its size in bytes.
+fn finish_rewrite(mut model: pb::ModelProto, out: &Path, what: &str) -> anyhow::Result<usize> {
+    let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned());
+    if let Some(stem) = stem.filter(|s| !s.is_empty()) {
+        writer::set_meta(&mut model, "mrta.name", &stem);
+    }
+    let encoded = writer::encode(&model);
+    LoadedModel::from_bytes(&encoded, &out.display().to_string())
+        .with_context(|| format!("the {what} model does not load (a bug)"))?;
+    writer::write(&model, out)?;
+    Ok(encoded.len())
+}
+
 /// `mrta policy average FILES --out F`: the element-wise weighted mean of the trained
 /// parameters of `files` (one network: architecture, hyperparameters, sizes, task graph and
 /// every parameter's shape alike), computed in f64 and rounded once to f32. `weights` (one per
@@ -506,28 +542,22 @@ pub fn average(files: &[PathBuf], weights: Option<&[f64]>, out: &Path) -> anyhow
     let mut model = arch::build_trained(&spec, mean)
         .map_err(|e| anyhow::anyhow!("the averaged weights do not fit the network (a bug): {e}"))?;
     // The first file's card, but for its held-out figures: they measured other weights.
-    for (key, value) in &first.metadata {
-        if !matches!(
-            key.as_str(),
-            "mrta.tasks"
-                | "mrta.robots"
-                | "mrta.contract"
-                | "mrta.kind"
-                | "mrta.arch"
-                | "mrta.train.held_out"
-        ) {
-            let value = if key == "mrta.description" {
+    carry_card(
+        &mut model,
+        &first.metadata,
+        &["mrta.train.held_out"],
+        |key, value| {
+            if key == "mrta.description" {
                 format!(
                     "the element-wise weighted mean of the parameters of {} files of one network \
                      (mrta.averaged_from); the first: {value}",
                     files.len()
                 )
             } else {
-                value.clone()
-            };
-            writer::set_meta(&mut model, key, &value);
-        }
-    }
+                value.to_string()
+            }
+        },
+    );
     let from: Vec<String> = read
         .iter()
         .zip(files)
@@ -548,21 +578,10 @@ pub fn average(files: &[PathBuf], weights: Option<&[f64]>, out: &Path) -> anyhow
             from.join(", ")
         ),
     );
-    if let Some(stem) = out
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .filter(|s| !s.is_empty())
-    {
-        writer::set_meta(&mut model, "mrta.name", &stem);
-    }
-    let encoded = writer::encode(&model);
-    LoadedModel::from_bytes(&encoded, &out.display().to_string())
-        .context("the averaged model does not load (a bug)")?;
-    writer::write(&model, out)?;
+    let bytes = finish_rewrite(model, out, "averaged")?;
     Ok(format!(
-        "wrote {} ({} bytes): the mean of {} files of {} {} x {}",
+        "wrote {} ({bytes} bytes): the mean of {} files of {} {} x {}",
         out.display(),
-        encoded.len(),
         files.len(),
         spec.arch.name(),
         spec.tasks,
@@ -607,19 +626,13 @@ pub fn resize(
         )
     })?;
     let sha = mrta_common::files::sha256_hex(&bytes);
-    for (key, value) in metadata {
-        if !matches!(
-            key.as_str(),
-            "mrta.tasks" | "mrta.robots" | "mrta.contract" | "mrta.kind" | "mrta.arch"
-        ) {
-            let value = if key == "mrta.description" && arch != from_arch {
-                format!("{value}; run as {}: {}", arch.name(), arch.summary())
-            } else {
-                value
-            };
-            writer::set_meta(&mut resized, &key, &value);
+    carry_card(&mut resized, &metadata, &[], |key, value| {
+        if key == "mrta.description" && arch != from_arch {
+            format!("{value}; run as {}: {}", arch.name(), arch.summary())
+        } else {
+            value.to_string()
         }
-    }
+    });
     let name = mrta_common::files::file_name(file);
     writer::set_meta(
         &mut resized,
@@ -635,19 +648,10 @@ pub fn resize(
             }
         ),
     );
-    // A new file, a new name: the source's may name its sizes.
-    let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned());
-    if let Some(stem) = stem.filter(|s| !s.is_empty()) {
-        writer::set_meta(&mut resized, "mrta.name", &stem);
-    }
-    let encoded = writer::encode(&resized);
-    LoadedModel::from_bytes(&encoded, &out.display().to_string())
-        .context("the resized model does not load (a bug)")?;
-    writer::write(&resized, out)?;
+    let bytes = finish_rewrite(resized, out, "resized")?;
     Ok(format!(
-        "wrote {} ({} bytes): {name} at {tasks} tasks x {robots} robots, {}",
+        "wrote {} ({bytes} bytes): {name} at {tasks} tasks x {robots} robots, {}",
         out.display(),
-        encoded.len(),
         arch.name()
     ))
 }
