@@ -283,7 +283,7 @@ pub(crate) fn optimise(mut typed: TypedModel) -> TractResult<TypedModel> {
 }
 
 /// The `Debug` name of the tract pass [`optimise`] leaves out (its type is private to tract).
-pub(crate) const SPLIT_PASS: &str = "ConcatThenEinsum";
+const SPLIT_PASS: &str = "ConcatThenEinsum";
 
 impl LoadedModel {
     /// The names of the nodes of the optimised plan (for tests of what the optimiser did).
