@@ -597,6 +597,20 @@ fn a_resized_file_is_the_same_network_at_other_sizes() {
     );
     let small = small_env(Preset::Bigcam, 30, 4, 12);
     assert_eq!(log_of(&small, &dynamic), log_of(&small, &shipped));
+    // At its own size and architecture it is the file written again (this build's graph form):
+    // the same weights, the card naming the source by sha256.
+    let again = read(&same);
+    assert_eq!(again.weights, w0, "the weights");
+    let sha = mrta_common::files::sha256_hex(&std::fs::read(&shipped).expect("read"));
+    assert!(
+        again
+            .metadata
+            .iter()
+            .any(|(k, v)| k == "mrta.rewritten_from" && v.contains(&sha)),
+        "{:?}",
+        again.metadata
+    );
+    assert!(!again.metadata.iter().any(|(k, _)| k == "mrta.resized_from"));
     // A file without a learned architecture is refused, naming what is missing.
     let expert = std::path::PathBuf::from(format!(
         "{}/../policies/expert-incentive-bigcam.onnx",

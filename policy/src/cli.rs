@@ -33,7 +33,9 @@ pub enum PolicyCommand {
     /// Write a trained file's network again for other sizes (`dynamic`, or fixed T x R): the
     /// same weights, a larger crop or none; or under an architecture with the same parameters
     /// (`--arch capam-busy` for a CapAM file: the depot masked at home while a task is
-    /// feasible).
+    /// feasible). With the file's own sizes and architecture: the same network written again
+    /// in this build's graph form (a file written before a faster form, docs/policy.md),
+    /// checked to compute the source's outputs, with `mrta.rewritten_from`.
     Resize {
         /// The trained `.onnx` file (written by `mrta train`).
         file: PathBuf,

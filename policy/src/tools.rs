@@ -75,6 +75,16 @@ pub fn inspect(path: &Path) -> anyhow::Result<String> {
         writeln!(s, "  {:<15} {}", o.name(), expected_shape(o.shape(), c))?;
     }
     // A test inference: robot 0's first decision in a bigcam scenario.
+    at_first_decision(c, |view, ws| inspect_decision(&mut s, &model, view, ws))?;
+    Ok(s)
+}
+
+/// Calls `f` at robot 0's first decision (t = 0) of the bigcam scenario of seed 0 at the sizes
+/// of `c` (50 x 6 where dynamic), with the workspace prepared and its rows built.
+fn at_first_decision<T>(
+    c: &crate::contract::Contract,
+    f: impl FnOnce(&View<'_>, &mut Workspace) -> anyhow::Result<T>,
+) -> anyhow::Result<T> {
     let tasks = size_or(c.tasks, 50);
     let robots = size_or(c.robots, 6) as u32;
     let env = Env::new(&Preset::Bigcam.generate(tasks, robots, 0));
@@ -90,12 +100,33 @@ pub fn inspect(path: &Path) -> anyhow::Result<String> {
     let mut ws = Workspace::with_capacity(env.robots as usize, env.num_tasks());
     ws.prepare(&view);
     ws.build_rows(&view);
+    f(&view, &mut ws)
+}
+
+/// The model's input tensors at `view`.
+fn model_inputs(
+    model: &LoadedModel,
+    view: &View<'_>,
+    ws: &Workspace,
+) -> anyhow::Result<TVec<TValue>> {
     let mut feats = Features::default();
-    feats.select(c, &view, &ws);
+    feats.select(&model.contract, view, ws);
     let mut inputs: TVec<TValue> = tvec![];
     for &i in &model.interface.inputs {
-        inputs.push(feats.tensor(i, &view, &ws)?.into_tvalue());
+        inputs.push(feats.tensor(i, view, ws)?.into_tvalue());
     }
+    Ok(inputs)
+}
+
+/// inspect's test inference and decision, written to `s`.
+fn inspect_decision(
+    s: &mut String,
+    model: &Arc<LoadedModel>,
+    view: &View<'_>,
+    ws: &mut Workspace,
+) -> anyhow::Result<()> {
+    let (tasks, robots) = (view.env.num_tasks(), view.env.robots);
+    let inputs = model_inputs(model, view, ws)?;
     let mut state = model.spawn()?;
     let (outputs, first) = timed(|| state.run(inputs));
     let outputs = outputs.context("test inference failed")?;
@@ -126,8 +157,8 @@ pub fn inspect(path: &Path) -> anyhow::Result<String> {
         Sampling::default(),
         Arc::new(AtomicU64::new(0)),
     );
-    ws.prepare(&view);
-    let choice = policy.choose(&view, &mut ws);
+    ws.prepare(view);
+    let choice = policy.choose(view, ws);
     writeln!(
         s,
         "  decision: {}{}",
@@ -141,7 +172,7 @@ pub fn inspect(path: &Path) -> anyhow::Result<String> {
             ""
         }
     )?;
-    Ok(s)
+    Ok(())
 }
 
 /// What `mrta policy write` writes.
@@ -634,6 +665,33 @@ pub fn resize(
         }
     });
     let name = mrta_common::files::file_name(file);
+    if (tasks, robots, arch) == (from_t, from_r, from_arch) {
+        // Written again as it was: only the graph's form can differ (this build's writer).
+        writer::set_meta(
+            &mut resized,
+            "mrta.rewritten_from",
+            &format!(
+                "{name} (sha256 {sha}): the same weights, sizes and architecture, the graph as \
+                 this build writes it; mrta.train.* describe the source's run"
+            ),
+        );
+        let source = LoadedModel::from_bytes(&bytes, &file.display().to_string())?;
+        let again = LoadedModel::from_bytes(&writer::encode(&resized), "the rewritten file")?;
+        let gap = output_gap(&source, &again)?;
+        anyhow::ensure!(
+            gap <= 1e-4,
+            "{}: written again, it computes other outputs (largest relative difference {gap:e} \
+             at robot 0's first decision of bigcam seed 0); nothing written (a bug)",
+            file.display()
+        );
+        let bytes = finish_rewrite(resized, out, "rewritten")?;
+        return Ok(format!(
+            "wrote {} ({bytes} bytes): {name} written again ({tasks} tasks x {robots} robots, \
+             {}; outputs within {gap:.1e} of the source's)",
+            out.display(),
+            arch.name()
+        ));
+    }
     writer::set_meta(
         &mut resized,
         "mrta.resized_from",
@@ -654,6 +712,39 @@ pub fn resize(
         out.display(),
         arch.name()
     ))
+}
+
+/// The largest relative difference, |a - b| / (1 + |a|), between the outputs of two models of
+/// one contract at robot 0's first decision of bigcam seed 0.
+fn output_gap(a: &LoadedModel, b: &LoadedModel) -> anyhow::Result<f32> {
+    at_first_decision(&a.contract, |view, ws| {
+        let run = |m: &LoadedModel| -> anyhow::Result<Vec<Vec<f32>>> {
+            let outputs = m.spawn()?.run(model_inputs(m, view, ws)?)?;
+            outputs
+                .iter()
+                .map(|v| Ok(v.try_as_plain_ram()?.as_slice::<f32>()?.to_vec()))
+                .collect()
+        };
+        let (x, y) = (run(a)?, run(b)?);
+        anyhow::ensure!(x.len() == y.len(), "the two files have other outputs");
+        let mut gap = 0f32;
+        for (u, v) in x.iter().zip(&y) {
+            anyhow::ensure!(
+                u.len() == v.len(),
+                "the two files' outputs have other sizes"
+            );
+            for (p, q) in u.iter().zip(v) {
+                if p == q || (p.is_nan() && q.is_nan()) {
+                    continue;
+                }
+                if !(p.is_finite() && q.is_finite()) {
+                    return Ok(f32::INFINITY);
+                }
+                gap = gap.max((p - q).abs() / (1.0 + p.abs()));
+            }
+        }
+        Ok(gap)
+    })
 }
 
 fn in_memory(spec: &ArchSpec) -> anyhow::Result<Arc<LoadedModel>> {

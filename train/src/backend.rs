@@ -302,3 +302,122 @@ impl Net {
         build_trained(&self.spec, self.weights()?).map_err(anyhow::Error::msg)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mrta_policy::arch::{blocks, Hyper};
+
+    /// The GCAPS encoder as the graph computes it (one definition for candle and the ONNX
+    /// writer) against its formula computed here by loops in f64:
+    /// `H' = tanh(H W_s + b + sum_{k, p} (L∘k)(H∘p) W_kp)`, L∘k with diagonal D^k and
+    /// off-diagonal (-A)∘k, A the graph over the real rows' count. A change of how the graph
+    /// stacks the filters or orders Y's rows (which the ONNX file and the trainer share, so
+    /// their parity tests cannot see it) fails here.
+    #[test]
+    fn the_gcaps_graph_computes_its_formula() -> Result<()> {
+        let (n, f_in) = (5usize, 3usize);
+        let hp = Hyper {
+            hidden: 4,
+            heads: 2,
+            k: 3,
+            p: 3,
+            layers: 2,
+            ..Hyper::PAPER
+        };
+        let (h, kk, pp) = (hp.hidden, hp.k, hp.p);
+        let dev = &Device::Cpu;
+        let x: Vec<f32> = (0..n * f_in)
+            .map(|i| ((i * 37 % 11) as f32 - 5.0) / 7.0)
+            .collect();
+        let mut adj = vec![0f32; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                if i != j {
+                    adj[i * n + j] = 1.0 / (1.0 + ((i * 3 + j * 3) % 7) as f32);
+                }
+            }
+        }
+        // The last row is padding: no edges, mask 0.
+        for i in 0..n {
+            adj[i * n + n - 1] = 0.0;
+            adj[(n - 1) * n + i] = 0.0;
+        }
+        let mask: Vec<f32> = (0..n).map(|i| if i + 1 < n { 1.0 } else { 0.0 }).collect();
+        let inputs = HashMap::new();
+        let (mut params, mut rng) = (Vec::new(), InitRng::new(9));
+        let mut pass = Pass {
+            inputs: &inputs,
+            params: &mut params,
+            cursor: 0,
+            rng: &mut rng,
+            outputs: HashMap::new(),
+        };
+        let xt = Tensor::from_vec(x.clone(), (1, n, f_in), dev)?;
+        let at = Tensor::from_vec(adj.clone(), (1, n, n), dev)?;
+        let mt = Tensor::from_vec(mask.clone(), (1, n), dev)?;
+        let out = blocks::gcaps(&mut pass, &xt, f_in, &at, &mt, &hp)?;
+        let got: Vec<f32> = out.flatten_all()?.to_vec1()?;
+        let p: Vec<Vec<f64>> = params
+            .iter()
+            .map(|v| {
+                let v: Vec<f32> = v.as_tensor().flatten_all()?.to_vec1()?;
+                Ok(v.into_iter().map(f64::from).collect())
+            })
+            .collect::<Result<_>>()?;
+        // Parameters in creation order: embedding W, b; per layer W_y [P h, K h], W_s, b_s.
+        assert_eq!(p.len(), 2 + 3 * hp.layers);
+        let real = mask.iter().sum::<f32>() as f64;
+        let a: Vec<f64> = adj.iter().map(|&v| f64::from(v) / real).collect();
+        let d: Vec<f64> = (0..n).map(|i| (0..n).map(|j| a[i * n + j]).sum()).collect();
+        let l_pow = |k: usize, i: usize, j: usize| {
+            if i == j {
+                d[i].powi(k as i32)
+            } else {
+                (-a[i * n + j]).powi(k as i32)
+            }
+        };
+        let mut hcur: Vec<f64> = (0..n * h)
+            .map(|at| {
+                let (i, c) = (at / h, at % h);
+                p[1][c]
+                    + (0..f_in)
+                        .map(|f| f64::from(x[i * f_in + f]) * p[0][f * h + c])
+                        .sum::<f64>()
+            })
+            .collect();
+        for layer in 0..hp.layers {
+            let (wy, ws, bs) = (&p[2 + 3 * layer], &p[3 + 3 * layer], &p[4 + 3 * layer]);
+            let mut next = vec![0f64; n * h];
+            for i in 0..n {
+                for c in 0..h {
+                    let mut s = bs[c];
+                    for e in 0..h {
+                        s += hcur[i * h + e] * ws[e * h + c];
+                    }
+                    for k in 1..=kk {
+                        for j in 0..n {
+                            let lk = l_pow(k, i, j);
+                            for q in 1..=pp {
+                                for e in 0..h {
+                                    let w = wy[((q - 1) * h + e) * (kk * h) + (k - 1) * h + c];
+                                    s += lk * hcur[j * h + e].powi(q as i32) * w;
+                                }
+                            }
+                        }
+                    }
+                    next[i * h + c] = s.tanh();
+                }
+            }
+            hcur = next;
+        }
+        assert_eq!(got.len(), hcur.len());
+        for (g, want) in got.iter().zip(&hcur) {
+            assert!(
+                (f64::from(*g) - want).abs() < 1e-5,
+                "{got:?} against {hcur:?}"
+            );
+        }
+        Ok(())
+    }
+}

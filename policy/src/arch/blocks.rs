@@ -117,7 +117,8 @@ pub fn gcaps<O: Ops>(
     let a = b.div(adj, &n)?;
     let d = b.reduce_sum(&a, &[2], true)?; // [B, N, 1]
     let neg_a = b.neg(&a)?;
-    // The K filters stacked once per graph: (-A)∘k as [B, K, N, N], D^k as [B, K, N, 1].
+    // The K filters stacked once per graph, on the last axis: (-A)∘k as [B, N, N K] (column
+    // m K + k: row m of filter k), D^k as [B, N, K, 1].
     let (mut ap, mut dp) = (neg_a.clone(), d.clone());
     let (mut aks, mut dks) = (Vec::with_capacity(k), Vec::with_capacity(k));
     for i in 0..k {
@@ -125,11 +126,12 @@ pub fn gcaps<O: Ops>(
             ap = b.mul(&ap, &neg_a)?;
             dp = b.mul(&dp, &d)?;
         }
-        aks.push(b.unsqueeze(&ap, &[1])?);
-        dks.push(b.unsqueeze(&dp, &[1])?);
+        aks.push(b.unsqueeze(&ap, &[3])?);
+        dks.push(b.unsqueeze(&dp, &[2])?);
     }
-    let a_stack = b.concat(&aks.iter().collect::<Vec<_>>(), 1)?;
-    let d_stack = b.concat(&dks.iter().collect::<Vec<_>>(), 1)?;
+    let a_stack = b.concat(&aks.iter().collect::<Vec<_>>(), 3)?; // [B, N, N, K]
+    let a_cat = b.reshape(&a_stack, &[0, 0, -1])?; // [B, N, N K]
+    let d_stack = b.concat(&dks.iter().collect::<Vec<_>>(), 2)?; // [B, N, K, 1]
     let mut hcur = b.linear(x, f_in, h, true)?;
     for _ in 0..hp.layers {
         let mut moments = vec![hcur.clone()];
@@ -139,15 +141,16 @@ pub fn gcaps<O: Ops>(
         }
         let hcat = b.concat(&moments.iter().collect::<Vec<_>>(), -1)?; // [B, N, P h]
                                                                        // sum_{k,p} (L∘k)(H∘p) W_kp = sum_k (L∘k) Y_k with Y_k = [H∘p]_p W_k: one matmul for
-                                                                       // every W_kp, then one batched matmul over the K filters (fewer operations and fewer
-                                                                       // multiplications than filtering first).
+                                                                       // every W_kp (fewer multiplications than filtering first), then the K filters' sum
+                                                                       // as one matmul of [(-A)∘1 .. (-A)∘K] by the Y_k interleaved by row (a reshape of Y,
+                                                                       // no transpose), plus the diagonal part sum_k D^k ⊙ Y_k.
         let y = b.linear(&hcat, hp.p * h, k * h, false)?; // [B, N, K h]
-        let y = b.reshape(&y, &[0, 0, k as i64, h as i64])?;
-        let y = b.transpose(&y, &[0, 2, 1, 3])?; // [B, K, N, h]
-        let off = b.matmul(&a_stack, &y)?;
-        let diag = b.mul(&d_stack, &y)?;
+        let y_rows = b.reshape(&y, &[0, -1, h as i64])?; // [B, N K, h]: row m K + k = Y_k[m]
+        let off = b.matmul(&a_cat, &y_rows)?; // [B, N, h]
+        let y4 = b.reshape(&y, &[0, 0, k as i64, h as i64])?; // [B, N, K, h]
+        let diag = b.mul(&d_stack, &y4)?;
+        let diag = b.reduce_sum(&diag, &[2], false)?; // [B, N, h]
         let z = b.add(&off, &diag)?;
-        let z = b.reduce_sum(&z, &[1], false)?; // [B, N, h]
         let own = b.linear(&hcur, h, h, true)?;
         let sum = b.add(&z, &own)?;
         hcur = b.tanh(&sum)?;
