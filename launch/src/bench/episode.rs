@@ -47,6 +47,9 @@ pub struct DecisionRow {
     pub median_s: f64,
     /// The same over the states with a matching.
     pub median_matching_s: f64,
+    /// The first state's median (from the start: robot 0 at t = 0, every robot at the depot
+    /// and every task open, the state the numpy peer times).
+    pub first_s: f64,
     /// Median bigraph size over states with a matching: rows, columns, edges.
     pub graph: (usize, usize, usize),
     /// Median time of the matching alone on those bigraphs: ours, and `lsap` (dense).
@@ -137,11 +140,13 @@ pub fn decisions(sizes: &[(usize, u32)], reps: usize, phase: Phase) -> Vec<Decis
                 }
                 engine.finish_event(&ev, &mut Quiet);
             }
+            let first_s = all.first().copied().unwrap_or(f64::NAN);
             DecisionRow {
                 tasks,
                 robots,
                 states: all.len(),
                 with_matching: hard.len(),
+                first_s,
                 median_s: median(&mut all),
                 median_matching_s: median(&mut hard),
                 graph: (

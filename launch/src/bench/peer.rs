@@ -49,22 +49,31 @@ fn decision_median(text: &str) -> Option<f64> {
         .and_then(|v| v.parse().ok())
 }
 
-/// Ours (start-of-episode medians with a matching) beside the peer's first decision.
+/// Ours beside the peer's first decision: on that same state (robot 0 at t = 0, the
+/// like-for-like figure), and the start-of-episode median with a matching (states with more
+/// distinct rows, as the peers of robot 0 have chosen).
 pub fn table(rows: &[DecisionRow], reps: usize) -> String {
     let mut s = String::from(
         "Expert decision against numpy + scipy (bench/peers/decision_numpy.py: vectorised weights, \
-         linear_sum_assignment), from the start of the episode; the peer times the first decision\n\n\
-         | tasks x robots | ours, median with matching | numpy + scipy | peer / ours |\n|---|---|---|---|\n",
+         linear_sum_assignment) on the first decision of the episode (robot 0 at t = 0, every robot \
+         at the depot, every task open); ours on that state and, for scale, our median over the \
+         start-of-episode states with a matching\n\n\
+         | tasks x robots | numpy + scipy | ours, first decision | peer / ours | ours, start median with matching | peer / that |\n|---|---|---|---|---|---|\n",
     );
     for r in rows {
+        let first = r.first_s * 1e6;
         let ours = r.median_matching_s * 1e6;
-        let (peer, ratio) = match peer_us(r.tasks, r.robots, reps) {
-            Ok(p) => (format!("{p:.1} us"), format!("{:.1}x", p / ours)),
-            Err(e) => (format!("- ({e})"), "-".to_string()),
+        let (peer, ratio, ratio_median) = match peer_us(r.tasks, r.robots, reps) {
+            Ok(p) => (
+                format!("{p:.1} us"),
+                format!("{:.1}x", p / first),
+                format!("{:.1}x", p / ours),
+            ),
+            Err(e) => (format!("- ({e})"), "-".to_string(), "-".to_string()),
         };
         let _ = writeln!(
             s,
-            "| {}x{} | {ours:.1} us | {peer} | {ratio} |",
+            "| {}x{} | {peer} | {first:.1} us | {ratio} | {ours:.1} us | {ratio_median} |",
             r.tasks, r.robots
         );
     }
