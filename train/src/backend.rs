@@ -24,6 +24,23 @@ struct Pass<'a> {
     outputs: HashMap<String, Tensor>,
 }
 
+impl<'a> Pass<'a> {
+    /// A pass from the first parameter (created from `rng` where `params` has none yet).
+    fn new(
+        inputs: &'a HashMap<&'static str, Tensor>,
+        params: &'a mut Vec<Var>,
+        rng: &'a mut InitRng,
+    ) -> Self {
+        Pass {
+            inputs,
+            params,
+            cursor: 0,
+            rng,
+            outputs: HashMap::new(),
+        }
+    }
+}
+
 fn axis(a: &Tensor, axis: i64) -> usize {
     if axis < 0 {
         (a.rank() as i64 + axis) as usize
@@ -228,13 +245,7 @@ impl Net {
         let mut params = Vec::new();
         let mut rng = InitRng::new(spec.seed);
         let inputs = dummy_inputs(3, 2)?;
-        let mut pass = Pass {
-            inputs: &inputs,
-            params: &mut params,
-            cursor: 0,
-            rng: &mut rng,
-            outputs: HashMap::new(),
-        };
+        let mut pass = Pass::new(&inputs, &mut params, &mut rng);
         let kind = nets::forward(&mut pass, &spec)?;
         Ok(Net { spec, params, kind })
     }
@@ -267,13 +278,7 @@ impl Net {
     ) -> anyhow::Result<HashMap<String, Tensor>> {
         let mut rng = InitRng::new(self.spec.seed);
         let count = self.params.len();
-        let mut pass = Pass {
-            inputs,
-            params: &mut self.params,
-            cursor: 0,
-            rng: &mut rng,
-            outputs: HashMap::new(),
-        };
+        let mut pass = Pass::new(inputs, &mut self.params, &mut rng);
         nets::forward(&mut pass, &self.spec)?;
         anyhow::ensure!(
             pass.cursor == count && pass.params.len() == count,
@@ -346,13 +351,7 @@ mod tests {
         let mask: Vec<f32> = (0..n).map(|i| if i + 1 < n { 1.0 } else { 0.0 }).collect();
         let inputs = HashMap::new();
         let (mut params, mut rng) = (Vec::new(), InitRng::new(9));
-        let mut pass = Pass {
-            inputs: &inputs,
-            params: &mut params,
-            cursor: 0,
-            rng: &mut rng,
-            outputs: HashMap::new(),
-        };
+        let mut pass = Pass::new(&inputs, &mut params, &mut rng);
         let xt = Tensor::from_vec(x.clone(), (1, n, f_in), dev)?;
         let at = Tensor::from_vec(adj.clone(), (1, n, n), dev)?;
         let mt = Tensor::from_vec(mask.clone(), (1, n), dev)?;
