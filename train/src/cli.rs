@@ -145,7 +145,10 @@ pub struct TrainArgs {
     /// moments, iteration count and curve and goes on with this command's PPO settings (their
     /// defaults where not given: --cells, --episodes, --lr, --entropy, ...); its rollouts are
     /// new scenarios, --iterations counts the run's iterations in all, and the model card
-    /// lists the stages.
+    /// lists the stages. Or a policy file (.onnx) this project wrote (a shipped file, a
+    /// soup): a new run from its weights (its architecture, sizes and task graph; --preset,
+    /// --seed from the command line) with a new critic and optimiser moments, which a file
+    /// does not hold.
     #[arg(long)]
     pub init: Option<PathBuf>,
     /// PPO: iterations in all (a resumed run continues up to this many).

@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use mrta_policy::arch::Arch;
+use mrta_policy::contract::Size;
 
 use super::{curve_csv, Ppo, PpoCheckpoint, PpoConfig, StageSpan, ROLLOUT_SEED};
 use crate::cli::TrainArgs;
@@ -69,6 +70,60 @@ fn imitation_text(c: &Checkpoint, path: &Path) -> String {
     )
 }
 
+/// `--init FILE.onnx`: the trained network of a policy file this project wrote (a shipped
+/// file, a soup), its configuration from the file (architecture, hyperparameters, sizes, task
+/// graph) and the command line (preset, batch, learning rate, seed), and what the card says of
+/// it: the file's name and the first 12 hex digits of its SHA-256. PPO goes on from its
+/// weights with a new critic and new optimiser moments (a file holds neither).
+pub(super) fn policy_file_start(
+    args: &TrainArgs,
+    path: &Path,
+) -> anyhow::Result<(TrainConfig, Vec<Vec<f32>>, String)> {
+    use anyhow::Context as _;
+    let (model, bytes) = mrta_policy::tools::read_model(path)?;
+    let trained = mrta_policy::tools::trained_weights(&model).with_context(|| {
+        format!(
+            "--init {}: not a trained policy file of this project (PPO starts from a file \
+             `mrta train` or `mrta policy average` wrote, or from a checkpoint)",
+            path.display()
+        )
+    })?;
+    let spec = trained.spec;
+    let fixed = |size: Size, what: &str| match size {
+        Size::Fixed(n) => Ok(n),
+        Size::Dynamic => Err(anyhow::anyhow!(
+            "--init {}: its {what} are dynamic; PPO trains at a fixed crop (write the file at \
+             its training size with `mrta policy resize`)",
+            path.display()
+        )),
+    };
+    let mut config = TrainConfig {
+        arch: spec.arch.name().to_string(),
+        hyper: spec.hyper,
+        preset: args.preset.clone(),
+        tasks: fixed(spec.tasks, "tasks")?,
+        robots: u32::try_from(fixed(spec.robots, "robots")?).context("the file's robots")?,
+        scenarios: args.scenarios,
+        validation: args.validation,
+        batch: args.batch,
+        lr: args.lr.unwrap_or(1e-3),
+        seed: args.seed,
+        td: match spec.task_graph {
+            mrta_policy::contract::TaskGraph::Feature => None,
+            mrta_policy::contract::TaskGraph::Topological(td) => Some(td),
+        },
+    };
+    rearchitect(&mut config, args.arch.as_deref(), path)?;
+    let sha = mrta_common::files::sha256_hex(&bytes);
+    let init = format!(
+        "{} (sha256 {}): the policy file, {}",
+        crate::output::card_file(path),
+        &sha[..12],
+        config.label()
+    );
+    Ok((config, trained.weights, init))
+}
+
 /// The PPO settings of the command line for a network of `config`.
 fn ppo_config(args: &TrainArgs, config: &TrainConfig) -> anyhow::Result<PpoConfig> {
     let arch = config.arch()?;
@@ -109,7 +164,16 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 args.out.display(),
                 path.display()
             );
-            if PpoCheckpoint::is_ppo(path)? {
+            if path.extension().is_some_and(|e| e == "onnx") {
+                let (config, weights, init) = policy_file_start(args, path)?;
+                let ppo = ppo_config(args, &config)?;
+                eprintln!(
+                    "PPO from the policy file {} ({}; a new critic)",
+                    path.display(),
+                    config.label()
+                );
+                Ppo::from_weights(config, weights, ppo, init)?
+            } else if PpoCheckpoint::is_ppo(path)? {
                 let mut c = PpoCheckpoint::load(path)?;
                 anyhow::ensure!(
                     args.iterations > c.iteration,
@@ -150,7 +214,11 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                 Ppo::from_imitation(c, ppo, init)?
             }
         }
-        (None, None) => anyhow::bail!("--method ppo needs --init IMITATION.ckpt (or --resume)"),
+        (None, None) => {
+            anyhow::bail!(
+                "--method ppo needs --init IMITATION.ckpt, PPO.ckpt or POLICY.onnx (or --resume)"
+            )
+        }
     };
     let first = run.iteration;
     let session = std::time::Instant::now();

@@ -401,18 +401,29 @@ impl Ppo {
     /// A new run from an imitation checkpoint (its configuration and weights): the run's
     /// checkpoint of iteration 0.
     pub fn from_imitation(c: Checkpoint, ppo: PpoConfig, init: String) -> anyhow::Result<Ppo> {
-        let net = Net::with_weights(c.config.spec()?, &c.weights)?;
-        let critic = Critic::new(mix(c.config.seed, ppo.seed, 0xC417))?;
+        Ppo::from_weights(c.config, c.weights, ppo, init)
+    }
+
+    /// A new run from a network's configuration and weights (an imitation checkpoint's, or a
+    /// policy file's): a new critic and new optimiser moments, the run's iteration 0.
+    pub fn from_weights(
+        config: TrainConfig,
+        weights: Vec<Vec<f32>>,
+        ppo: PpoConfig,
+        init: String,
+    ) -> anyhow::Result<Ppo> {
+        let net = Net::with_weights(config.spec()?, &weights)?;
+        let critic = Critic::new(mix(config.seed, ppo.seed, 0xC417))?;
         Ppo::resume(PpoCheckpoint {
             format: PPO_CHECKPOINT_FORMAT.to_string(),
             adam: Adam::new(ppo.lr, &net.params),
             critic: critic.weights()?,
             critic_adam: Adam::new(ppo.critic_lr, &critic.params),
-            config: c.config,
+            config,
             ppo,
             init,
             iteration: 0,
-            weights: c.weights,
+            weights,
             curve: Vec::new(),
             stages: Vec::new(),
         })

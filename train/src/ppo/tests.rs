@@ -223,14 +223,11 @@ fn an_update_changes_the_weights_and_the_export_runs_an_episode() {
     }
 }
 
-#[test]
-fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
+/// `mrta train --method ppo --init INIT --out OUT` at the test's small sizes: 1 iteration of
+/// 1 episode, 1 held-out scenario.
+fn ppo_args(init: &std::path::Path, out: &std::path::Path) -> crate::cli::TrainArgs {
     use crate::cli::{Method, TrainArgs};
-    let dir = tempfile::tempdir().expect("dir");
-    let init_path = dir.path().join("init.ckpt");
-    init("capam").save(&init_path).expect("save");
-    let out = dir.path().join("ppo.onnx");
-    let mut args = TrainArgs {
+    TrainArgs {
         method: Method::Ppo,
         kind: None,
         arch: None,
@@ -239,7 +236,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
         tasks: 20,
         robots: 3,
         steps: 0,
-        out: out.clone(),
+        out: out.to_path_buf(),
         resume: None,
         teacher: None,
         deviations: None,
@@ -256,7 +253,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
         log_every: 1,
         checkpoint_every: 1,
         keep_checkpoints: false,
-        init: Some(init_path.clone()),
+        init: Some(init.to_path_buf()),
         iterations: 1,
         episodes: 1,
         epsilon: 0.2,
@@ -264,7 +261,86 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
         epochs: 1,
         entropy: 0.01,
         cells: Vec::new(),
-    };
+    }
+}
+
+#[test]
+fn ppo_from_a_policy_file_is_ppo_from_its_weights() {
+    // A policy file of a checkpoint's weights: `--init FILE.onnx` reads back those weights and
+    // the network's configuration, and the run is the checkpoint's run, iteration for
+    // iteration (the same rollouts and updates), when the command line gives the same seed.
+    let dir = tempfile::tempdir().expect("dir");
+    let c = init("capam");
+    let file = dir.path().join("capam-file.onnx");
+    let net = Net::with_weights(c.config.spec().expect("spec"), &c.weights).expect("net");
+    mrta_policy::writer::write(&net.export().expect("export"), &file).expect("write");
+    let mut args = ppo_args(&file, &dir.path().join("from-file.onnx"));
+    args.seed = c.config.seed;
+    let (config, weights, said) = super::drive::policy_file_start(&args, &file).expect("start");
+    assert_eq!(
+        weights, c.weights,
+        "the file's parameters in the network's order"
+    );
+    assert_eq!(
+        (
+            config.arch.as_str(),
+            config.tasks,
+            config.robots,
+            config.hyper,
+            config.td
+        ),
+        (
+            c.config.arch.as_str(),
+            c.config.tasks,
+            c.config.robots,
+            c.config.hyper,
+            c.config.td
+        )
+    );
+    assert!(said.starts_with("capam-file.onnx (sha256 "), "{said}");
+    let mut from_file = Ppo::from_weights(config, weights, ppo(), "file".into()).expect("ppo");
+    let mut from_ckpt = Ppo::from_imitation(c, ppo(), "ckpt".into()).expect("ppo");
+    for _ in 0..2 {
+        from_file.iterate().expect("iterate");
+        from_ckpt.iterate().expect("iterate");
+    }
+    assert_eq!(
+        from_file.net.weights().expect("w"),
+        from_ckpt.net.weights().expect("w"),
+        "the same run"
+    );
+    // Through the command line: the card names the file it started from.
+    let report = crate::cli::run(&args, "mrta train --init capam-file.onnx").expect("run");
+    assert_eq!(report.steps, 1);
+    let (m, _) = mrta_policy::tools::read_model(&args.out).expect("onnx");
+    let init_said = m
+        .metadata_props
+        .iter()
+        .find(|p| p.key == "mrta.train.init")
+        .map(|p| p.value.clone())
+        .unwrap_or_default();
+    assert!(
+        init_said.starts_with("capam-file.onnx (sha256 "),
+        "{init_said}"
+    );
+    // A file without a trained network of this project's writer is refused by name.
+    let handmade = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../policies/expert-incentive-bigcam.onnx");
+    args.init = Some(handmade);
+    let err = crate::cli::run(&args, "mrta train").expect_err("no trained network");
+    assert!(
+        format!("{err:#}").contains("not a trained policy file of this project"),
+        "{err:#}"
+    );
+}
+
+#[test]
+fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
+    let dir = tempfile::tempdir().expect("dir");
+    let init_path = dir.path().join("init.ckpt");
+    init("capam").save(&init_path).expect("save");
+    let out = dir.path().join("ppo.onnx");
+    let mut args = ppo_args(&init_path, &out);
     let report = crate::cli::run(&args, "mrta train --method ppo").expect("ppo run");
     assert_eq!(report.steps, 1);
     assert_eq!(report.evaluation.len(), 3);
