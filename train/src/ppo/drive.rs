@@ -115,13 +115,29 @@ pub(super) fn policy_file_start(
     };
     rearchitect(&mut config, args.arch.as_deref(), path)?;
     let sha = mrta_common::files::sha256_hex(&bytes);
+    // The start file's own description goes into the card, so its lineage is not lost.
+    let described = trained
+        .metadata
+        .iter()
+        .find(|(k, _)| k == "mrta.description")
+        .map(|(_, v)| format!(", whose card reads: {v}"))
+        .unwrap_or_default();
     let init = format!(
-        "{} (sha256 {}): the policy file, {}",
+        "{} (sha256 {}){FILE_START}{}{described}",
         crate::output::card_file(path),
         &sha[..12],
         config.label()
     );
     Ok((config, trained.weights, init))
+}
+
+/// How `mrta.train.init` names a policy file that PPO started from (`--init FILE.onnx`),
+/// after its name and hash.
+const FILE_START: &str = ": the policy file, ";
+
+/// Whether a run started from a policy file (its `mrta.train.init`), not a checkpoint.
+fn started_from_file(init: &str) -> bool {
+    init.contains(FILE_START)
 }
 
 /// The PPO settings of the command line for a network of `config`.
@@ -330,15 +346,23 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                     c.robots
                 )
             } else {
-                "an imitation run".to_string()
+                if started_from_file(first_init) {
+                    "a trained policy file".to_string()
+                } else {
+                    "an imitation run".to_string()
+                }
             },
         ),
         trained_on: format!(
-            "preset {} {}x{}: imitation seeds 0..{}, PPO rollouts seeds {}..{}{}",
+            "preset {} {}x{}: {}PPO rollouts seeds {}..{}{}",
             c.preset,
             c.tasks,
             c.robots,
-            c.scenarios,
+            if started_from_file(first_init) {
+                "the start file's training (mrta.train.init), then ".to_string()
+            } else {
+                format!("imitation seeds 0..{}, ", c.scenarios)
+            },
             ROLLOUT_SEED,
             ROLLOUT_SEED + run.first_rollout(),
             match stages[..] {

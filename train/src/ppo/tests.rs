@@ -312,16 +312,37 @@ fn ppo_from_a_policy_file_is_ppo_from_its_weights() {
     // Through the command line: the card names the file it started from.
     let report = crate::cli::run(&args, "mrta train --init capam-file.onnx").expect("run");
     assert_eq!(report.steps, 1);
-    let (m, _) = mrta_policy::tools::read_model(&args.out).expect("onnx");
-    let init_said = m
-        .metadata_props
-        .iter()
-        .find(|p| p.key == "mrta.train.init")
-        .map(|p| p.value.clone())
-        .unwrap_or_default();
+    let meta = |path: &std::path::Path, key: &str| {
+        let (m, _) = mrta_policy::tools::read_model(path).expect("onnx");
+        m.metadata_props
+            .iter()
+            .find(|p| p.key == key)
+            .map(|p| p.value.clone())
+            .unwrap_or_default()
+    };
+    let init_said = meta(&args.out, "mrta.train.init");
     assert!(
         init_said.starts_with("capam-file.onnx (sha256 "),
         "{init_said}"
+    );
+    // Its description says what it started from (not an imitation run) and carries the start
+    // file's own description, so a chain of runs from files keeps its lineage.
+    let started = meta(&file, "mrta.description");
+    assert!(!started.is_empty());
+    assert!(
+        init_said.ends_with(&format!(", whose card reads: {started}")),
+        "{init_said}"
+    );
+    let description = meta(&args.out, "mrta.description");
+    assert!(
+        description.starts_with("capam direct policy: a trained policy file (capam-file.onnx ")
+            && !description.contains("an imitation run"),
+        "{description}"
+    );
+    let trained_on = meta(&args.out, "mrta.trained_on");
+    assert!(
+        !trained_on.contains("imitation seeds") && trained_on.contains("the start file's training"),
+        "{trained_on}"
     );
     // A file without a trained network of this project's writer is refused by name.
     let handmade = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
