@@ -955,7 +955,6 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
     let model = trainer.net.export()?;
     let c = &trainer.config;
     let card = Card {
-        name: format!("{}-imitation-{}-{}x{}", c.arch, c.preset, c.tasks, c.robots),
         description: format!(
             "{} {} policy trained by imitation of {} {} (mrta train, {} steps, batch {}{}, lr \
              {}, {} training scenarios)",

@@ -70,8 +70,8 @@ pub fn card_command(argv: &[String]) -> String {
 /// The model card of a trained policy file: its metadata, in this order.
 #[derive(Debug)]
 pub struct Card<'a> {
-    /// `mrta.name`, `mrta.description`, `mrta.trained_on`.
-    pub name: String,
+    /// `mrta.description`, `mrta.trained_on` (`mrta.name` is the written file's name, as
+    /// `mrta policy resize` and `average` name theirs).
     pub description: String,
     pub trained_on: String,
     /// `mrta.train.command`, `mrta.train.method`.
@@ -93,7 +93,8 @@ pub fn write_policy(
     out: &Path,
     eval: usize,
 ) -> anyhow::Result<Vec<Stats>> {
-    set_meta(&mut model, "mrta.name", &card.name);
+    let name = out.file_stem().map(|s| s.to_string_lossy().into_owned());
+    set_meta(&mut model, "mrta.name", name.as_deref().unwrap_or("policy"));
     set_meta(&mut model, "mrta.description", &card.description);
     set_meta(&mut model, "mrta.trained_on", &card.trained_on);
     set_meta(&mut model, "mrta.train.command", card.command);

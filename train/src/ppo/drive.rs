@@ -326,7 +326,6 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
     };
     let first_init = stages[0].init;
     let card = Card {
-        name: format!("{}-ppo-{}-{}x{}", c.arch, c.preset, c.tasks, c.robots),
         description: format!(
             "{} {kind} policy: {} ({first_init}), then PPO on the local engine \
              (mrta train --method ppo, {schedule})",

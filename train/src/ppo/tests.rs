@@ -339,6 +339,11 @@ fn ppo_from_a_policy_file_is_ppo_from_its_weights() {
             && !description.contains("an imitation run"),
         "{description}"
     );
+    assert_eq!(
+        meta(&args.out, "mrta.name"),
+        "from-file",
+        "named after the written file"
+    );
     let trained_on = meta(&args.out, "mrta.trained_on");
     assert!(
         !trained_on.contains("imitation seeds") && trained_on.contains("the start file's training"),
