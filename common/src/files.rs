@@ -248,6 +248,14 @@ pub fn file_name(path: &Path) -> String {
     )
 }
 
+/// A path's file name without its extension, if it has a non-empty one: the name a written
+/// policy file gives itself (`mrta.name`).
+pub fn file_stem(path: &Path) -> Option<String> {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .filter(|s| !s.is_empty())
+}
+
 /// Lower-case hex SHA-256.
 pub fn sha256_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes)

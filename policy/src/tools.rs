@@ -492,8 +492,7 @@ fn carry_card(
 /// Names a rewritten file after `out` (the source's name may name its sizes), checks that it
 /// loads and writes it; returns its size in bytes.
 fn finish_rewrite(mut model: pb::ModelProto, out: &Path, what: &str) -> anyhow::Result<usize> {
-    let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned());
-    if let Some(stem) = stem.filter(|s| !s.is_empty()) {
+    if let Some(stem) = mrta_common::files::file_stem(out) {
         writer::set_meta(&mut model, "mrta.name", &stem);
     }
     let encoded = writer::encode(&model);

@@ -93,7 +93,7 @@ pub fn write_policy(
     out: &Path,
     eval: usize,
 ) -> anyhow::Result<Vec<Stats>> {
-    let name = out.file_stem().map(|s| s.to_string_lossy().into_owned());
+    let name = mrta_common::files::file_stem(out);
     set_meta(&mut model, "mrta.name", name.as_deref().unwrap_or("policy"));
     set_meta(&mut model, "mrta.description", &card.description);
     set_meta(&mut model, "mrta.trained_on", &card.trained_on);

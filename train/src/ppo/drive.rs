@@ -325,6 +325,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
         )
     };
     let first_init = stages[0].init;
+    let from_file = started_from_file(first_init);
     let card = Card {
         description: format!(
             "{} {kind} policy: {} ({first_init}), then PPO on the local engine \
@@ -344,12 +345,10 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                     c.tasks,
                     c.robots
                 )
+            } else if from_file {
+                "a trained policy file".to_string()
             } else {
-                if started_from_file(first_init) {
-                    "a trained policy file".to_string()
-                } else {
-                    "an imitation run".to_string()
-                }
+                "an imitation run".to_string()
             },
         ),
         trained_on: format!(
@@ -357,7 +356,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             c.preset,
             c.tasks,
             c.robots,
-            if started_from_file(first_init) {
+            if from_file {
                 "the start file's training (mrta.train.init), then ".to_string()
             } else {
                 format!("imitation seeds 0..{}, ", c.scenarios)

@@ -264,6 +264,16 @@ fn ppo_args(init: &std::path::Path, out: &std::path::Path) -> crate::cli::TrainA
     }
 }
 
+/// A written policy file's metadata value of `key` ("" when it has none).
+fn card_meta(path: &std::path::Path, key: &str) -> String {
+    let (m, _) = mrta_policy::tools::read_model(path).expect("onnx");
+    m.metadata_props
+        .iter()
+        .find(|p| p.key == key)
+        .map(|p| p.value.clone())
+        .unwrap_or_default()
+}
+
 #[test]
 fn ppo_from_a_policy_file_is_ppo_from_its_weights() {
     // A policy file of a checkpoint's weights: `--init FILE.onnx` reads back those weights and
@@ -312,39 +322,31 @@ fn ppo_from_a_policy_file_is_ppo_from_its_weights() {
     // Through the command line: the card names the file it started from.
     let report = crate::cli::run(&args, "mrta train --init capam-file.onnx").expect("run");
     assert_eq!(report.steps, 1);
-    let meta = |path: &std::path::Path, key: &str| {
-        let (m, _) = mrta_policy::tools::read_model(path).expect("onnx");
-        m.metadata_props
-            .iter()
-            .find(|p| p.key == key)
-            .map(|p| p.value.clone())
-            .unwrap_or_default()
-    };
-    let init_said = meta(&args.out, "mrta.train.init");
+    let init_said = card_meta(&args.out, "mrta.train.init");
     assert!(
         init_said.starts_with("capam-file.onnx (sha256 "),
         "{init_said}"
     );
     // Its description says what it started from (not an imitation run) and carries the start
     // file's own description, so a chain of runs from files keeps its lineage.
-    let started = meta(&file, "mrta.description");
+    let started = card_meta(&file, "mrta.description");
     assert!(!started.is_empty());
     assert!(
         init_said.ends_with(&format!(", whose card reads: {started}")),
         "{init_said}"
     );
-    let description = meta(&args.out, "mrta.description");
+    let description = card_meta(&args.out, "mrta.description");
     assert!(
         description.starts_with("capam direct policy: a trained policy file (capam-file.onnx ")
             && !description.contains("an imitation run"),
         "{description}"
     );
     assert_eq!(
-        meta(&args.out, "mrta.name"),
+        card_meta(&args.out, "mrta.name"),
         "from-file",
         "named after the written file"
     );
-    let trained_on = meta(&args.out, "mrta.trained_on");
+    let trained_on = card_meta(&args.out, "mrta.trained_on");
     assert!(
         !trained_on.contains("imitation seeds") && trained_on.contains("the start file's training"),
         "{trained_on}"
@@ -406,14 +408,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
     args.iterations = 3;
     let report = crate::cli::run(&args, "mrta train --init ppo.ckpt").expect("new stage");
     assert_eq!(report.steps, 3);
-    let (m, _) = mrta_policy::tools::read_model(&staged).expect("onnx");
-    let card = |k: &str| {
-        m.metadata_props
-            .iter()
-            .find(|p| p.key == k)
-            .map(|p| p.value.clone())
-            .unwrap_or_default()
-    };
+    let card = |k: &str| card_meta(&staged, k);
     assert_eq!(
         card("mrta.train.init"),
         "init.ckpt: capam taught by expert on bigcam 20x3"
@@ -459,12 +454,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
     let (m, _) = mrta_policy::tools::read_model(&busy).expect("onnx");
     let trained = mrta_policy::tools::trained_weights(&m).expect("trained");
     assert_eq!(trained.spec.arch, mrta_policy::arch::Arch::CapAmBusy);
-    let busy_init = m
-        .metadata_props
-        .iter()
-        .find(|p| p.key == "mrta.train.init")
-        .map(|p| p.value.clone())
-        .unwrap_or_default();
+    let busy_init = card_meta(&busy, "mrta.train.init");
     assert_eq!(
         busy_init,
         "init.ckpt: capam taught by expert on bigcam 20x3, its weights run as capam-busy"
