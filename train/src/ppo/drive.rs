@@ -154,6 +154,7 @@ fn ppo_config(args: &TrainArgs, config: &TrainConfig) -> anyhow::Result<PpoConfi
         lr: args.lr.unwrap_or(if incentive { 1e-5 } else { 3e-5 }),
         seed: args.seed,
         cells: args.cells.clone(),
+        credit: args.credit,
         ..PpoConfig::default()
     })
 }
@@ -261,9 +262,18 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
     let stages = run.stage_spans();
     let settings = |s: &PpoConfig| {
         format!(
-            "entropy {}, lr {}{}",
+            "entropy {}, lr {}{}{}",
             s.entropy,
             s.lr,
+            if s.credit > 0.0 {
+                format!(
+                    ", {} of the reward credited per delivery (each trip's own part of the \
+                     completion rate)",
+                    s.credit
+                )
+            } else {
+                String::new()
+            },
             if kind != "direct" {
                 format!(
                     ", epsilon {}{}",

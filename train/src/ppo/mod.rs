@@ -28,7 +28,11 @@
 //!   inputs (see [`summary`]); its own parameters and Adam. Its values are computed after the
 //!   rollouts (it does not change during them), in batches.
 //! - Reward: the episode's completion rate (0..1) less the expert's on the same scenario (a
-//!   per-scenario baseline), at its end, credited to each robot's last recorded decision; GAE per robot trajectory (terminal after the last decision);
+//!   per-scenario baseline), at its end, credited to each robot's last recorded decision; with
+//!   `credit` (ours), that share of the reward is instead each decision's own trip's part of
+//!   the completion rate ([`rewards_of`], `rollout::delivery_credit`), which ties a decision's
+//!   return to what it did rather than to hundreds of other decisions in a large world; GAE per
+//!   robot trajectory (terminal after the last decision);
 //!   advantages normalised over the decisions of the policy loss.
 //! - Update: `epochs` passes of shuffled minibatches (seeded), clipped ratio (clip 0.2), entropy
 //!   bonus (direct: masked softmax entropy; incentive: mean LogNormal entropy per fed feasible
@@ -80,6 +84,12 @@ pub struct PpoConfig {
     /// `cells[n % len]`; empty: the run's preset and size. The policy's crop stays the run's
     /// size.
     pub cells: Vec<RolloutCell>,
+    /// The share of the reward credited per delivery (0..1, ours, not the papers'): each
+    /// decision earns this share of its own trip's part of the completion rate (see
+    /// [`rewards_of`]); the rest is the episode's completion less the expert's, at each
+    /// robot's last decision. 0 (runs before it existed): the episode reward alone.
+    #[serde(default)]
+    pub credit: f64,
 }
 
 /// A world of the rollouts (`--cells`): a preset (the run's when `None`) and a size.
@@ -181,6 +191,7 @@ impl Default for PpoConfig {
             critic_lr: 1e-3,
             seed: 0,
             cells: Vec::new(),
+            credit: 0.0,
         }
     }
 }
@@ -390,6 +401,22 @@ impl std::fmt::Debug for Ppo {
     }
 }
 
+/// The rewards of one robot's decisions in rollout `ro`, whose delivery credits are `credit`
+/// (`Rollout::credit`, that robot's steps): `share` of each decision's own credit at that
+/// decision, less `share` of the expert's completion over the robots at the last (so the
+/// credited parts of all robots sum to the completion less the expert's); and `1 - share` of
+/// the episode's completion less the expert's on the same scenario at the last decision
+/// (the scenario's difficulty, std 8 points between scenarios, is taken out of the return,
+/// the optimum is unchanged: a constant per scenario).
+pub fn rewards_of(credit: &[f64], share: f64, ro: &Rollout) -> Vec<f64> {
+    let mut rewards: Vec<f64> = credit.iter().map(|&c| share * c).collect();
+    if let Some(last) = rewards.last_mut() {
+        *last += (1.0 - share) * (ro.completion - ro.expert_completion)
+            - share * ro.expert_completion / f64::from(ro.robots.max(1));
+    }
+    rewards
+}
+
 /// A decision of the update: the rollout step with its advantage and return.
 struct Item<'a> {
     step: &'a Step,
@@ -541,11 +568,14 @@ impl Ppo {
                     continue;
                 }
                 let values = self.values(&traj)?;
-                let mut rewards = vec![0.0; traj.len()];
-                // Completion beyond the expert's on the same scenario: the scenario's difficulty
-                // (std 8 points between scenarios) is taken out of the return, the optimum is
-                // unchanged (a constant per scenario).
-                rewards[traj.len() - 1] = ro.completion - ro.expert_completion;
+                let credit: Vec<f64> = ro
+                    .steps
+                    .iter()
+                    .zip(&ro.credit)
+                    .filter(|(s, _)| s.robot == k)
+                    .map(|(_, &c)| c)
+                    .collect();
+                let rewards = rewards_of(&credit, self.ppo.credit, ro);
                 let (adv, ret) = gae(&rewards, &values, self.ppo.gamma, self.ppo.lambda);
                 for (i, step) in traj.into_iter().enumerate() {
                     items.push(Item {

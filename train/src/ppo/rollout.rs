@@ -10,6 +10,7 @@ use mrta_common::env::Env;
 use mrta_common::local;
 use mrta_common::rng::{StableRng, Stream};
 use mrta_common::robot::RobotBrain;
+use mrta_common::world::World;
 use mrta_policy::contract::{Contract, Input, Kind};
 use mrta_policy::features::Features;
 use mrta_policy::onnx_policy::{lognormal, normal, MaskedSoftmax};
@@ -29,6 +30,8 @@ pub(crate) fn mix(a: u64, b: u64, c: u64) -> u64 {
 #[derive(Clone, Debug)]
 pub struct Step {
     pub robot: u32,
+    /// When the robot decided (the decision log's time): ties the step to its decision.
+    pub time: f64,
     /// Inputs; direct: `choice` is the drawn entry; incentive: `edges` the weights used on the
     /// fed feasible edges (`edge_mask`), in the network's scale.
     pub sample: Sample,
@@ -46,6 +49,13 @@ pub struct Rollout {
     pub completion: f64,
     /// The expert's completion rate on the same scenario (0..1): the reward's baseline.
     pub expert_completion: f64,
+    /// The scenario's number of robots.
+    pub robots: u32,
+    /// Per step (`steps[j]`): its share of the completion rate, the units its trip delivered
+    /// to tasks that were done in time, each over the task's demand and the number of tasks
+    /// (see [`delivery_credit`]); over the steps they sum to `completion` when every delivery
+    /// was a recorded step's.
+    pub credit: Vec<f64>,
 }
 
 /// The inputs of a decision, in [`Input::ALL`] order (batch 1, flattened), as `data::Recorder`.
@@ -183,6 +193,7 @@ impl Actor {
         let (t, r) = (self.features.t, self.features.r);
         self.record(Step {
             robot: self.robot,
+            time: view.t,
             sample: Sample {
                 inputs,
                 edges: vec![0.0; r * t],
@@ -283,6 +294,7 @@ impl Actor {
         };
         self.record(Step {
             robot: self.robot,
+            time: view.t,
             sample: Sample {
                 inputs,
                 edges,
@@ -382,7 +394,8 @@ pub fn rollouts(
                 RobotBrain::new(&env, k, p)
             })
             .collect();
-        let episode = local::run(&env, brains, &mut local::Quiet);
+        let mut deliveries = Deliveries::new(&env);
+        let episode = local::run(&env, brains, &mut deliveries);
         let completion = share_done(&episode);
         // The expert on the same scenario: the per-scenario baseline of the reward.
         let expert = (0..env.robots)
@@ -393,14 +406,100 @@ pub fn rollouts(
             Ok(mut v) => std::mem::take(&mut *v),
             Err(_) => anyhow::bail!("rollout sink lock poisoned"),
         };
+        let credit = delivery_credit(&env, &episode, &deliveries.by_event, &steps)?;
         out.push(Rollout {
             scenario_seed,
             steps,
             completion,
             expert_completion,
+            robots: env.robots,
+            credit,
         });
     }
     Ok(out)
+}
+
+/// What each event delivered: the task and the units (the fall of the task's remaining demand
+/// over the event; task 0 and 0 units where nothing was delivered).
+struct Deliveries {
+    before: Vec<u32>,
+    by_event: Vec<(u32, u32)>,
+}
+
+impl Deliveries {
+    fn new(env: &Env) -> Self {
+        Deliveries {
+            before: env.tasks.iter().map(|t| t.demand).collect(),
+            by_event: Vec::new(),
+        }
+    }
+}
+
+impl local::Observer for Deliveries {
+    fn event_done(&mut self, world: &World) {
+        let mut delivered = (0, 0);
+        for (i, (b, &w)) in self.before.iter_mut().zip(&world.remaining).enumerate() {
+            if w < *b {
+                // One arrival per event, so at most one task's demand falls.
+                debug_assert_eq!(delivered, (0, 0), "two deliveries in one event");
+                delivered = (i as u32 + 1, *b - w);
+            }
+            *b = w;
+        }
+        self.by_event.push(delivered);
+    }
+}
+
+/// Per step, its share of the episode's completion rate: a robot's delivery at event `n` (its
+/// arrival) is its previous decision's, and counts `units / demand / tasks` when the task was
+/// done in time (a delivery to a task left unfinished counts nothing). So the credits of
+/// all decisions sum to the completion rate; the steps are the decisions the policy made
+/// (ties by robot and time, in the log's order).
+pub(crate) fn delivery_credit(
+    env: &Env,
+    episode: &local::Episode,
+    by_event: &[(u32, u32)],
+    steps: &[Step],
+) -> anyhow::Result<Vec<f64>> {
+    let log = &episode.decisions;
+    anyhow::ensure!(
+        by_event.len() == log.len(),
+        "{} events observed for {} decisions",
+        by_event.len(),
+        log.len()
+    );
+    let tasks = env.tasks.len().max(1) as f64;
+    let mut per_decision = vec![0.0; log.len()];
+    let mut last_of = vec![None; env.robots as usize];
+    for (n, (d, &(task, units))) in log.iter().zip(by_event).enumerate() {
+        let k = d.robot as usize;
+        if task > 0 {
+            let idx = task as usize - 1;
+            let prev = last_of[k].ok_or_else(|| {
+                anyhow::anyhow!("robot {k} delivered at event {n} before any decision")
+            })?;
+            if episode.world.done_at[idx].is_some() {
+                per_decision[prev] += f64::from(units) / f64::from(env.tasks[idx].demand) / tasks;
+            }
+        }
+        last_of[k] = Some(n);
+    }
+    let mut credit = Vec::with_capacity(steps.len());
+    let mut d = 0;
+    for s in steps {
+        while d < log.len() && !(log[d].robot == s.robot && log[d].time == s.time) {
+            d += 1;
+        }
+        anyhow::ensure!(
+            d < log.len(),
+            "robot {}'s step at t = {} is not in the decision log",
+            s.robot,
+            s.time
+        );
+        credit.push(per_decision[d]);
+        d += 1;
+    }
+    Ok(credit)
 }
 
 /// The share of an episode's tasks done (0..1).

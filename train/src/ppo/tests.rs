@@ -179,6 +179,78 @@ fn a_version_5_checkpoint_reads_as_a_run_of_one_stage() {
 }
 
 #[test]
+fn delivery_credit_sums_to_the_completion_and_sits_on_task_choices() {
+    // Every task trip is a policy decision (a recorded step), so the steps' credits add up to
+    // the completion rate; a direct step that chose the depot (entry 0) earns nothing.
+    for arch in ["capam", "bigcam"] {
+        let p = Ppo::from_imitation(init(arch), ppo(), "test".into()).expect("ppo");
+        let cells = vec![
+            "bigcam:20x3".parse().expect("cell"),
+            "capamtd:12x2".parse().expect("cell"),
+        ];
+        let settings = PpoConfig { cells, ..ppo() };
+        let ros = rollouts(&p.net, &p.config, &settings, 0).expect("rollouts");
+        let mut credited = 0;
+        for ro in &ros {
+            assert_eq!(ro.credit.len(), ro.steps.len());
+            let sum: f64 = ro.credit.iter().sum();
+            assert!(
+                (sum - ro.completion).abs() < 1e-12,
+                "{arch} seed {}: credits {sum} against completion {}",
+                ro.scenario_seed,
+                ro.completion
+            );
+            for (s, &c) in ro.steps.iter().zip(&ro.credit) {
+                assert!((0.0..=1.0).contains(&c));
+                if arch == "capam" && s.sample.choice == 0 {
+                    assert_eq!(c, 0.0, "a depot choice earns no credit");
+                }
+            }
+            credited += ro.credit.iter().filter(|&&c| c > 0.0).count();
+        }
+        assert!(
+            credited > 0,
+            "{arch}: some decision delivered to a finished task"
+        );
+    }
+}
+
+#[test]
+fn rewards_of_splits_the_episode_reward_and_the_delivery_credit() {
+    let ro = Rollout {
+        scenario_seed: 0,
+        steps: Vec::new(),
+        completion: 0.6,
+        expert_completion: 0.5,
+        robots: 4,
+        credit: Vec::new(),
+    };
+    let credit = [0.1, 0.0, 0.05];
+    // Share 0: the episode reward alone, at the last decision (the runs before the option).
+    assert_eq!(rewards_of(&credit, 0.0, &ro), [0.0, 0.0, 0.6 - 0.5]);
+    // Share 1: each decision its own credit, the expert's completion over the robots taken
+    // from the last.
+    let r = rewards_of(&credit, 1.0, &ro);
+    assert_eq!(r[..2], [0.1, 0.0]);
+    assert!((r[2] - (0.05 - 0.5 / 4.0)).abs() < 1e-15);
+    let r = rewards_of(&credit, 0.25, &ro);
+    let want = [0.025, 0.0, 0.0125 + 0.75 * 0.1 - 0.25 * 0.125];
+    assert!(
+        r.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-15),
+        "{r:?}"
+    );
+    assert!(rewards_of(&[], 0.5, &ro).is_empty());
+    // The share changes the update: the same rollouts, other advantages, other weights.
+    let update = |credit: f64| {
+        let mut p = Ppo::from_imitation(init("capam"), PpoConfig { credit, ..ppo() }, "t".into())
+            .expect("ppo");
+        p.iterate().expect("iterate");
+        p.net.weights().expect("w")
+    };
+    assert_ne!(update(0.0), update(1.0));
+}
+
+#[test]
 fn gae_matches_the_hand_computation() {
     // Three decisions, reward 0.5 at the end, gamma 1, lambda 0.5.
     let (adv, ret) = gae(&[0.0, 0.0, 0.5], &[0.2, 0.3, 0.4], 1.0, 0.5);
@@ -260,6 +332,7 @@ fn ppo_args(init: &std::path::Path, out: &std::path::Path) -> crate::cli::TrainA
         own_row: false,
         epochs: 1,
         entropy: 0.01,
+        credit: 0.0,
         cells: Vec::new(),
     }
 }
@@ -398,6 +471,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
     args.resume = None;
     args.init = Some(dir.path().join("ppo.ckpt"));
     args.cells = vec!["capamtd:12x2".parse().expect("cell")];
+    args.credit = 0.5;
     let staged = dir.path().join("staged.onnx");
     args.out = staged.clone();
     let err = crate::cli::run(&args, "mrta train").expect_err("no iterations left");
@@ -428,7 +502,9 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
     assert!(
         description.contains("3 iterations in 2 stages (iterations 1-2: 1 episodes each")
             && description.contains(
-                "3-3: 1 episodes each, entropy 0.01, lr 0.00003, on worlds of capamtd:12x2 in turn"
+                "3-3: 1 episodes each, entropy 0.01, lr 0.00003, 0.5 of the reward credited \
+                 per delivery (each trip's own part of the completion rate), on worlds of \
+                 capamtd:12x2 in turn"
             ),
         "{description}"
     );
@@ -441,6 +517,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
         "the curve goes on"
     );
     args.cells = Vec::new();
+    args.credit = 0.0;
     args.init = Some(init_path.clone());
     args.out = out.clone();
     // --arch capam-busy runs the CapAM checkpoint's weights under the busy mask; a BiG-CAM
