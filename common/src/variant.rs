@@ -168,11 +168,11 @@ impl fmt::Display for Fleet {
     }
 }
 
-/// `--online SHARE`: a number from 0 to 1.
+/// A share, a number from 0 to 1 (`--online SHARE`, `mrta train --credit SHARE`).
 pub fn parse_share(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
-        _ => Err(format!("expected a share of tasks from 0 to 1, got {s:?}")),
+        _ => Err(format!("expected a share from 0 to 1, got {s:?}")),
     }
 }
 

@@ -174,7 +174,7 @@ pub struct TrainArgs {
     /// decision earns that share of its own trip's part of the completion rate (the units it
     /// delivered to tasks done in time, over their demand and the number of tasks), the rest
     /// is the episode's completion less the expert's; 0: the episode reward alone.
-    #[arg(long, default_value_t = 0.0, value_parser = unit_share)]
+    #[arg(long, default_value_t = 0.0, value_parser = mrta_common::variant::parse_share)]
     pub credit: f64,
     /// The worlds of the PPO rollouts or of the imitation scenarios, taken in turn
     /// ([PRESET:]TASKSxROBOTS, comma-separated, e.g. 50x6,100x24,capamtd:100x13; without a
@@ -182,16 +182,6 @@ pub struct TrainArgs {
     /// --init's). Default: the run's preset and size.
     #[arg(long, value_delimiter = ',')]
     pub cells: Vec<crate::ppo::RolloutCell>,
-}
-
-/// A share from 0 to 1 (`--credit`).
-fn unit_share(s: &str) -> Result<f64, String> {
-    let x: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
-    if (0.0..=1.0).contains(&x) {
-        Ok(x)
-    } else {
-        Err(format!("{x} is not between 0 and 1"))
-    }
 }
 
 /// `mrta train`.

@@ -563,18 +563,16 @@ impl Ppo {
         for ro in &rollouts {
             let robots = ro.steps.iter().map(|s| s.robot + 1).max().unwrap_or(0);
             for k in 0..robots {
-                let traj: Vec<&Step> = ro.steps.iter().filter(|s| s.robot == k).collect();
-                if traj.is_empty() {
-                    continue;
-                }
-                let values = self.values(&traj)?;
-                let credit: Vec<f64> = ro
+                let (traj, credit): (Vec<&Step>, Vec<f64>) = ro
                     .steps
                     .iter()
                     .zip(&ro.credit)
                     .filter(|(s, _)| s.robot == k)
-                    .map(|(_, &c)| c)
-                    .collect();
+                    .unzip();
+                if traj.is_empty() {
+                    continue;
+                }
+                let values = self.values(&traj)?;
                 let rewards = rewards_of(&credit, self.ppo.credit, ro);
                 let (adv, ret) = gae(&rewards, &values, self.ppo.gamma, self.ppo.lambda);
                 for (i, step) in traj.into_iter().enumerate() {
