@@ -155,6 +155,7 @@ fn ppo_config(args: &TrainArgs, config: &TrainConfig) -> anyhow::Result<PpoConfi
         seed: args.seed,
         cells: args.cells.clone(),
         credit: args.credit,
+        hard: args.hard,
         ..PpoConfig::default()
     })
 }
@@ -262,7 +263,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
     let stages = run.stage_spans();
     let settings = |s: &PpoConfig| {
         format!(
-            "entropy {}, lr {}{}{}",
+            "entropy {}, lr {}{}{}{}",
             s.entropy,
             s.lr,
             if s.credit > 0.0 {
@@ -270,6 +271,15 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
                     ", {} of the reward credited per delivery (each trip's own part of the \
                      completion rate)",
                     s.credit
+                )
+            } else {
+                String::new()
+            },
+            if s.hard > 0.0 {
+                format!(
+                    ", each episode weighted (mean expert completion in its world / the \
+                     expert's on it)^{}",
+                    s.hard
                 )
             } else {
                 String::new()

@@ -32,7 +32,8 @@
 //!   `credit` (ours), that share of the reward is instead each decision's own trip's part of
 //!   the completion rate ([`rewards_of`], `rollout::delivery_credit`), which ties a decision's
 //!   return to what it did rather than to hundreds of other decisions in a large world; GAE per
-//!   robot trajectory (terminal after the last decision);
+//!   robot trajectory (terminal after the last decision); with `hard` (ours), each episode's
+//!   rewards are scaled by [`hard_weights`] (the scenarios the expert finds hard weigh more);
 //!   advantages normalised over the decisions of the policy loss.
 //! - Update: `epochs` passes of shuffled minibatches (seeded), clipped ratio (clip 0.2), entropy
 //!   bonus (direct: masked softmax entropy; incentive: mean LogNormal entropy per fed feasible
@@ -90,6 +91,13 @@ pub struct PpoConfig {
     /// robot's last decision. 0 (runs before it existed): the episode reward alone.
     #[serde(default)]
     pub credit: f64,
+    /// The weight of the scenarios the expert finds hard (ours, not the papers'): each
+    /// episode's rewards are scaled by `(m / E)^hard`, `E` the expert's completion on it and
+    /// `m` the mean of `E` over the iteration's episodes of the same world ([`hard_weights`]),
+    /// so that gains where the expert does poorly count more (aimed at a smaller spread
+    /// between scenarios). 0 (runs before it existed): every episode alike.
+    #[serde(default)]
+    pub hard: f64,
 }
 
 /// A world of the rollouts (`--cells`): a preset (the run's when `None`) and a size.
@@ -192,6 +200,7 @@ impl Default for PpoConfig {
             seed: 0,
             cells: Vec::new(),
             credit: 0.0,
+            hard: 0.0,
         }
     }
 }
@@ -417,6 +426,41 @@ pub fn rewards_of(credit: &[f64], share: f64, ro: &Rollout) -> Vec<f64> {
     rewards
 }
 
+/// The weight of each of an iteration's rollouts (`rollouts[i]` is rollout `first + i` of the
+/// run, in world `cell(first + i)`): `(m / E)^hard`, `E` the rollout's expert completion and
+/// `m` the mean of `E` over the rollouts of the same world in `rollouts`, both floored at
+/// 0.01. The weights depend on the scenarios alone (not on the policy), so the objective is
+/// the completion less the expert's over scenarios reweighted towards the ones the expert
+/// finds hard; `hard = 0`: all 1. A world with one rollout in the iteration weighs it 1.
+pub fn hard_weights(
+    rollouts: &[Rollout],
+    first: u64,
+    cell: impl Fn(u64) -> usize,
+    hard: f64,
+) -> Vec<f64> {
+    if hard == 0.0 {
+        return vec![1.0; rollouts.len()];
+    }
+    let cells: Vec<usize> = (0..rollouts.len() as u64)
+        .map(|i| cell(first + i))
+        .collect();
+    let floor = |e: f64| e.max(0.01);
+    rollouts
+        .iter()
+        .zip(&cells)
+        .map(|(ro, &c)| {
+            let (sum, n) = rollouts
+                .iter()
+                .zip(&cells)
+                .filter(|(_, &d)| d == c)
+                .fold((0.0, 0usize), |(s, n), (r, _)| {
+                    (s + r.expert_completion, n + 1)
+                });
+            (floor(sum / n as f64) / floor(ro.expert_completion)).powf(hard)
+        })
+        .collect()
+}
+
 /// A decision of the update: the rollout step with its advantage and return.
 struct Item<'a> {
     step: &'a Step,
@@ -552,7 +596,10 @@ impl Ppo {
 
     /// One iteration: rollouts, GAE, the update; returns its curve point.
     pub fn iterate(&mut self) -> anyhow::Result<PpoPoint> {
-        let rollouts = rollouts(&self.net, &self.config, &self.ppo, self.first_rollout())?;
+        let first = self.first_rollout();
+        let rollouts = rollouts(&self.net, &self.config, &self.ppo, first)?;
+        let cells = self.ppo.cells.len().max(1) as u64;
+        let weights = hard_weights(&rollouts, first, |n| (n % cells) as usize, self.ppo.hard);
         let mean = |f: fn(&Rollout) -> f64| {
             100.0 * rollouts.iter().map(f).sum::<f64>() / rollouts.len().max(1) as f64
         };
@@ -560,7 +607,7 @@ impl Ppo {
         let expert_completion = mean(|r| r.expert_completion);
         // Per-robot trajectories and their advantages.
         let mut items: Vec<Item<'_>> = Vec::new();
-        for ro in &rollouts {
+        for (ro, &weight) in rollouts.iter().zip(&weights) {
             let robots = ro.steps.iter().map(|s| s.robot + 1).max().unwrap_or(0);
             for k in 0..robots {
                 let (traj, credit): (Vec<&Step>, Vec<f64>) = ro
@@ -573,7 +620,8 @@ impl Ppo {
                     continue;
                 }
                 let values = self.values(&traj)?;
-                let rewards = rewards_of(&credit, self.ppo.credit, ro);
+                let mut rewards = rewards_of(&credit, self.ppo.credit, ro);
+                rewards.iter_mut().for_each(|r| *r *= weight);
                 let (adv, ret) = gae(&rewards, &values, self.ppo.gamma, self.ppo.lambda);
                 for (i, step) in traj.into_iter().enumerate() {
                     items.push(Item {

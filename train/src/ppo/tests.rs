@@ -251,6 +251,57 @@ fn rewards_of_splits_the_episode_reward_and_the_delivery_credit() {
 }
 
 #[test]
+fn hard_weights_favour_the_scenarios_the_expert_finds_hard_within_each_world() {
+    let ro = |expert_completion: f64| Rollout {
+        scenario_seed: 0,
+        steps: Vec::new(),
+        completion: 0.9,
+        expert_completion,
+        robots: 2,
+        credit: Vec::new(),
+    };
+    let rollouts = [ro(0.5), ro(0.8), ro(0.7), ro(0.7), ro(0.0)];
+    let two = |n: u64| (n % 2) as usize;
+    assert_eq!(hard_weights(&rollouts, 0, two, 0.0), [1.0; 5]);
+    // From rollout 0 of the run: world 0 holds rollouts 0, 2, 4 (expert 0.5, 0.7, 0 floored
+    // at 0.01; mean 0.4), world 1 rollouts 1 and 3 (0.8, 0.7; mean 0.75).
+    let w = hard_weights(&rollouts, 0, two, 2.0);
+    let want = [
+        (0.4_f64 / 0.5).powi(2),
+        (0.75_f64 / 0.8).powi(2),
+        (0.4_f64 / 0.7).powi(2),
+        (0.75_f64 / 0.7).powi(2),
+        (0.4_f64 / 0.01).powi(2),
+    ];
+    assert!(
+        w.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12),
+        "{w:?}"
+    );
+    // Three worlds: world 2 holds rollout 2 alone, which weighs 1.
+    let w = hard_weights(&rollouts, 0, |n| (n % 3) as usize, 1.0);
+    let want = [0.6 / 0.5, 0.4 / 0.8, 1.0, 0.6 / 0.7, 0.4 / 0.01];
+    assert!(
+        w.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12),
+        "{w:?}"
+    );
+    // The weights scale the update: the same rollouts, other advantages, other weights (the
+    // two scenarios of one world, whose expert completions differ).
+    let update = |hard: f64| {
+        let mut p = Ppo::from_imitation(init("capam"), PpoConfig { hard, ..ppo() }, "t".into())
+            .expect("ppo");
+        p.iterate().expect("iterate");
+        let e: Vec<f64> = p.last.iter().map(|r| r.expert_completion).collect();
+        (p.net.weights().expect("w"), e)
+    };
+    let (plain, e) = update(0.0);
+    assert_ne!(
+        e[0], e[1],
+        "the test needs two scenarios of other difficulty"
+    );
+    assert_ne!(plain, update(4.0).0);
+}
+
+#[test]
 fn gae_matches_the_hand_computation() {
     // Three decisions, reward 0.5 at the end, gamma 1, lambda 0.5.
     let (adv, ret) = gae(&[0.0, 0.0, 0.5], &[0.2, 0.3, 0.4], 1.0, 0.5);
@@ -333,6 +384,7 @@ fn ppo_args(init: &std::path::Path, out: &std::path::Path) -> crate::cli::TrainA
         epochs: 1,
         entropy: 0.01,
         credit: 0.0,
+        hard: 0.0,
         cells: Vec::new(),
     }
 }
@@ -472,6 +524,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
     args.init = Some(dir.path().join("ppo.ckpt"));
     args.cells = vec!["capamtd:12x2".parse().expect("cell")];
     args.credit = 0.5;
+    args.hard = 2.0;
     let staged = dir.path().join("staged.onnx");
     args.out = staged.clone();
     let err = crate::cli::run(&args, "mrta train").expect_err("no iterations left");
@@ -503,8 +556,9 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
         description.contains("3 iterations in 2 stages (iterations 1-2: 1 episodes each")
             && description.contains(
                 "3-3: 1 episodes each, entropy 0.01, lr 0.00003, 0.5 of the reward credited \
-                 per delivery (each trip's own part of the completion rate), on worlds of \
-                 capamtd:12x2 in turn"
+                 per delivery (each trip's own part of the completion rate), each episode \
+                 weighted (mean expert completion in its world / the expert's on it)^2, on \
+                 worlds of capamtd:12x2 in turn"
             ),
         "{description}"
     );
@@ -518,6 +572,7 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
     );
     args.cells = Vec::new();
     args.credit = 0.0;
+    args.hard = 0.0;
     args.init = Some(init_path.clone());
     args.out = out.clone();
     // --arch capam-busy runs the CapAM checkpoint's weights under the busy mask; a BiG-CAM
