@@ -299,10 +299,16 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
         let cells: Vec<String> = s.cells.iter().map(|c| c.to_string()).collect();
         format!("worlds of {} in turn", cells.join(", "))
     };
+    // The episode reward is all of it only where no share is credited per delivery.
+    let reward = if stages.iter().any(|s| s.ppo.credit > 0.0) {
+        "reward the completion rate less the expert's on the same scenario (the part not \
+         credited per delivery)"
+    } else {
+        "reward the completion rate less the expert's on the same scenario"
+    };
     let schedule = if let [StageSpan { ppo: s, .. }] = stages[..] {
         format!(
-            "{} iterations of {} episodes, reward the completion rate less the expert's on the \
-             same scenario, clip {}, GAE gamma {} lambda {}, {}",
+            "{} iterations of {} episodes, {reward}, clip {}, GAE gamma {} lambda {}, {}",
             run.iteration,
             s.episodes,
             s.clip,
@@ -334,8 +340,7 @@ pub fn drive(args: &TrainArgs, command: &str) -> anyhow::Result<Report> {
             )
             .collect();
         format!(
-            "{} iterations in {} stages ({}), reward the completion rate less the expert's on \
-             the same scenario, clip {}, GAE gamma {} lambda {}",
+            "{} iterations in {} stages ({}), {reward}, clip {}, GAE gamma {} lambda {}",
             run.iteration,
             stages.len(),
             parts.join("; "),

@@ -559,6 +559,10 @@ fn mrta_train_method_ppo_writes_a_policy_with_its_model_card_and_resumes() {
                  per delivery (each trip's own part of the completion rate), each episode \
                  weighted (mean expert completion in its world / the expert's on it)^2, on \
                  worlds of capamtd:12x2 in turn"
+            )
+            && description.contains(
+                "reward the completion rate less the expert's on the same scenario (the part \
+                 not credited per delivery)"
             ),
         "{description}"
     );
