@@ -1,13 +1,15 @@
 #!/usr/bin/env python3
 """Paired test of equal spread (Pitman-Morgan) for one method against another, per cell.
 
-    python3 docs/eval/credit/spread.py DIR [DIR ...] [--a METHOD] [--b METHOD]
+    python3 docs/eval/credit/spread.py DIR [DIR ...] [--a METHOD] [--b METHOD] [--pool]
 
 Reads each DIR/results.csv of `mrta eval` (completion_rate per cell, scenario, method). For
 each cell, with a and b the two methods' completion on the same scenarios, the variances are
 equal iff a + b and a - b are uncorrelated; r is their correlation (r < 0: a's spread is the
 smaller), t = r sqrt((n - 2) / (1 - r^2)), and p its two-sided value from the normal
-approximation of Student's t (n = 100 here: df 98). Standard library only.
+approximation of Student's t (n = 100 here: df 98). With --pool, the DIRs (blocks of other
+scenarios of one grid, e.g. --seed 0, 1 and 2) count as one sample per cell. Standard library
+only.
 """
 import argparse
 import collections
@@ -20,16 +22,21 @@ def main():
     ap.add_argument("dirs", nargs="+")
     ap.add_argument("--a", default="sc", help="the method whose spread is tested (default sc)")
     ap.add_argument("--b", default="expert", help="the method it is tested against")
+    ap.add_argument("--pool", action="store_true", help="the DIRs as one sample per cell")
     args = ap.parse_args()
     smaller = larger = 0
-    for d in args.dirs:
+    groups = [args.dirs] if args.pool else [[d] for d in args.dirs]
+    for dirs in groups:
+        d = "+".join(dirs)
         by = collections.defaultdict(dict)
-        with open(f"{d}/results.csv", newline="") as f:
-            for r in csv.DictReader(f):
-                if not r["error"]:
-                    by[(r["cell"], r["scenario"])][r["method"]] = float(r["completion_rate"])
+        for k, path in enumerate(dirs):
+            with open(f"{path}/results.csv", newline="") as f:
+                for r in csv.DictReader(f):
+                    if not r["error"]:
+                        key = (r["cell"], k, r["scenario"])
+                        by[key][r["method"]] = float(r["completion_rate"])
         cells = collections.defaultdict(list)
-        for (cell, _), m in by.items():
+        for (cell, _, _), m in by.items():
             if args.a in m and args.b in m:
                 cells[cell].append((m[args.a], m[args.b]))
         for cell, v in cells.items():
