@@ -176,11 +176,11 @@ pub struct TrainArgs {
     /// is the episode's completion less the expert's; 0: the episode reward alone.
     #[arg(long, default_value_t = 0.0, value_parser = mrta_common::variant::parse_share)]
     pub credit: f64,
-    /// PPO: weight of the scenarios the expert finds hard, K >= 0 (ours, not the papers'): each
-    /// episode's rewards are scaled by (m / E)^K, E the expert's completion on that scenario and
-    /// m its mean over the iteration's episodes of the same world (--cells), so gains where the
-    /// expert does poorly count more, aimed at a smaller spread between scenarios; 0: every
-    /// episode alike.
+    /// PPO: weight of the scenarios the expert finds hard, K from 0 to 8 (ours, not the
+    /// papers'): each episode's rewards are scaled by (m / E)^K, E the expert's completion on
+    /// that scenario and m its mean over the iteration's episodes of the same world (--cells),
+    /// so gains where the expert does poorly count more, aimed at a smaller spread between
+    /// scenarios; 0: every episode alike.
     #[arg(long, default_value_t = 0.0, value_parser = parse_hard)]
     pub hard: f64,
     /// The worlds of the PPO rollouts or of the imitation scenarios, taken in turn
