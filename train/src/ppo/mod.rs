@@ -445,17 +445,17 @@ pub fn hard_weights(
         .map(|i| cell(first + i))
         .collect();
     let floor = |e: f64| e.max(0.01);
+    // Each world's sum and count of expert completions, in rollout order.
+    let mut worlds: std::collections::HashMap<usize, (f64, usize)> = Default::default();
+    for (ro, &c) in rollouts.iter().zip(&cells) {
+        let w = worlds.entry(c).or_default();
+        *w = (w.0 + ro.expert_completion, w.1 + 1);
+    }
     rollouts
         .iter()
         .zip(&cells)
-        .map(|(ro, &c)| {
-            let (sum, n) = rollouts
-                .iter()
-                .zip(&cells)
-                .filter(|(_, &d)| d == c)
-                .fold((0.0, 0usize), |(s, n), (r, _)| {
-                    (s + r.expert_completion, n + 1)
-                });
+        .map(|(ro, c)| {
+            let (sum, n) = worlds[c];
             (floor(sum / n as f64) / floor(ro.expert_completion)).powf(hard)
         })
         .collect()
