@@ -121,6 +121,12 @@ fn a_run_over_mutual_tls_with_a_key_file_equals_the_local_engine() {
             &s(&key),
             "--timeout",
             "20",
+            // The test is about TLS, not failure detection: a lease longer than the default
+            // 2 s keeps a session of a robot starved on a loaded machine (TLS handshakes of
+            // five processes and the other test's sessions at once) from expiring before the
+            // run starts, which the world takes for the robot leaving.
+            "--lease",
+            "10",
             "--zenoh-config",
             &s(cfg),
         ]
@@ -137,6 +143,7 @@ fn a_run_over_mutual_tls_with_a_key_file_equals_the_local_engine() {
     ]);
     let world = mrta(&world_args);
     let mut robots = Reap(Vec::new());
+    let mut robot_logs = Vec::new();
     for k in 0..4 {
         let mut args = vec![
             "robot-node".to_string(),
@@ -146,10 +153,18 @@ fn a_run_over_mutual_tls_with_a_key_file_equals_the_local_engine() {
             endpoint.clone(),
         ];
         args.extend(common(&robot_cfg));
-        robots.0.push(mrta(&args));
+        let log = d.join(format!("robot-{k}.log"));
+        robots.0.push(mrta_logged(&args, &log));
+        robot_logs.push(log);
     }
     let out = wait_bounded(world, RUN_LIMIT, "world-sim over TLS");
-    ok(&out, "world-sim over TLS");
+    assert!(
+        out.status.success(),
+        "world-sim over TLS failed: {}\n{}\nthe robots' standard error:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+        logs(&robot_logs)
+    );
     // Every robot leaves by itself once the world says Stop.
     let until = Instant::now() + Duration::from_secs(30);
     for (k, c) in robots.0.iter_mut().enumerate() {
@@ -163,7 +178,11 @@ fn a_run_over_mutual_tls_with_a_key_file_equals_the_local_engine() {
             );
             std::thread::sleep(Duration::from_millis(50));
         };
-        assert!(status.success(), "robot-node {k}: {status}");
+        assert!(
+            status.success(),
+            "robot-node {k}: {status}\n{}",
+            logs(&robot_logs[k..=k])
+        );
     }
     let local = run_to_file(
         d,

@@ -64,6 +64,38 @@ pub fn mrta<S: AsRef<std::ffi::OsStr>>(args: impl IntoIterator<Item = S>) -> Chi
         .expect("mrta starts")
 }
 
+/// [`mrta`] with its standard error written to `log` (and its output dropped): for the
+/// processes a test starts and does not read, whose piped output would fill and block them.
+/// [`logs`] reads the files back for a failure message.
+pub fn mrta_logged<S: AsRef<std::ffi::OsStr>>(
+    args: impl IntoIterator<Item = S>,
+    log: &std::path::Path,
+) -> Child {
+    let file = std::fs::File::create(log).expect("a log file for the child");
+    Command::new(MRTA)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(file)
+        .spawn()
+        .expect("mrta starts")
+}
+
+/// The last 4 KiB of each log file, named, for a failure message.
+pub fn logs(paths: &[std::path::PathBuf]) -> String {
+    let mut out = String::new();
+    for p in paths {
+        let text = std::fs::read(p).unwrap_or_default();
+        let tail = &text[text.len().saturating_sub(4096)..];
+        out.push_str(&format!(
+            "--- {}:\n{}\n",
+            p.display(),
+            String::from_utf8_lossy(tail)
+        ));
+    }
+    out
+}
+
 /// [`mrta`] waited for at most `RUN_LIMIT` (killed after that, failing the test).
 pub fn mrta_bounded(args: &[&str]) -> Output {
     wait_bounded(mrta(args), RUN_LIMIT, &format!("mrta {}", args.join(" ")))
