@@ -805,15 +805,14 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_expert_and_mixed_graphs_by_class_are_build_graph_bit_for_bit() {
-        let (graphs, banded) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
+    /// Whole episodes of both presets (tasks in threes with the same facts too: exact ties
+    /// of the expert weight, resolved by the tie-break and then the column), every robot
+    /// deciding with `policy()`.
+    fn run_checked_episodes(policy: impl Fn() -> Box<dyn Policy>) {
         for (preset, tasks, robots, seed, twins) in [
             (Preset::Bigcam, 60, 6, 1, false),
             (Preset::Bigcam, 120, 20, 2, false),
             (Preset::Capamtd, 100, 13, 3, false),
-            // Tasks in threes with the same facts: exact ties of the expert weight, resolved
-            // by the tie-break and then the column.
             (Preset::Bigcam, 90, 12, 4, true),
             (Preset::Capamtd, 60, 20, 5, true),
         ] {
@@ -826,13 +825,7 @@ mod tests {
             }
             let env = crate::env::Env::new(&s);
             let brains = (0..robots)
-                .map(|k| {
-                    let p = Check {
-                        graphs: Arc::clone(&graphs),
-                        banded: Arc::clone(&banded),
-                    };
-                    RobotBrain::new(&env, k, Box::new(p))
-                })
+                .map(|k| RobotBrain::new(&env, k, policy()))
                 .collect();
             let mut engine = LocalEngine::new(&env, brains);
             let mut steps = 0;
@@ -841,12 +834,63 @@ mod tests {
                 assert!(steps < 100_000, "the episode ends");
             }
         }
+    }
+
+    #[test]
+    fn the_expert_and_mixed_graphs_by_class_are_build_graph_bit_for_bit() {
+        let (graphs, banded) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
+        run_checked_episodes(|| {
+            Box::new(Check {
+                graphs: Arc::clone(&graphs),
+                banded: Arc::clone(&banded),
+            })
+        });
         let (graphs, banded) = (
             graphs.load(Ordering::Relaxed),
             banded.load(Ordering::Relaxed),
         );
         assert!(graphs > 500, "{graphs} graphs compared");
         assert!(banded > 50, "only {banded} graphs had a band to rank");
+    }
+
+    /// Decides as the expert, after checking that the dense searches and the sparse ones
+    /// match the expert's graph alike wherever its rows share their columns.
+    struct DenseCheck {
+        shared: Arc<AtomicUsize>,
+    }
+
+    impl Policy for DenseCheck {
+        fn name(&self) -> &str {
+            "dense-check"
+        }
+        fn choose(&mut self, view: &View<'_>, ws: &mut Workspace) -> Option<u32> {
+            if ws.feasible.is_empty() {
+                return None;
+            }
+            ws.build_rows(view);
+            ws.build_expert_graph(view.env);
+            if Matcher::has_shared_columns(&ws.graph) {
+                let sparse = Matcher::with_dense(false).solve(&ws.graph).to_vec();
+                let dense = Matcher::with_dense(true).solve(&ws.graph).to_vec();
+                assert_eq!(dense, sparse, "t = {}, robot {}", view.t, view.me);
+                self.shared.fetch_add(1, Ordering::Relaxed);
+            }
+            ws.own_match()
+        }
+    }
+
+    /// On every decision of whole episodes, the dense searches give the sparse searches'
+    /// matching.
+    #[test]
+    fn the_dense_searches_match_as_the_sparse_ones_in_episodes() {
+        let shared = Arc::new(AtomicUsize::new(0));
+        run_checked_episodes(|| {
+            Box::new(DenseCheck {
+                shared: Arc::clone(&shared),
+            })
+        });
+        let shared = shared.load(Ordering::Relaxed);
+        assert!(shared > 50, "only {shared} graphs with shared columns");
     }
 
     /// The ranking exponential is within its stated error on [-1, 0] (where every expert

@@ -45,6 +45,14 @@
 //! searches; the searches then place the rest. If a guessed price is left on a free column
 //! at the end, the solve runs again from the guess alone, then from zero.
 //!
+//! # Rows that share their columns
+//!
+//! At the start of an episode every robot is at the depot, and every row of the expert's graph
+//! keeps the same heaviest edges: the graph is a dense matrix on one list of columns. There the
+//! searches run over arrays indexed by the column's place in that list (`dense`), step for step
+//! the searches above with the same ties, so the matching is the same bit for bit; one pass over
+//! a row's weights relaxes the columns and finds the closest.
+//!
 //! # Ties and determinism
 //!
 //! Within a search, ties are broken deterministically: smallest distance, then a free column (a
@@ -578,9 +586,16 @@ pub struct Matcher {
     /// Scratch: the rows still to bid in `reduce_rows`.
     queue: Vec<u32>,
     result: Vec<Option<usize>>,
+    /// The searches on a graph whose rows share their columns (`dense::shared_columns`).
+    dense: dense::Dense,
+    /// Whether the graph being solved has shared columns, so the searches run dense.
+    shared: bool,
     /// Tests: guess prices always (`Some(true)`), never, or as `solve` decides (`None`).
     #[cfg(test)]
     guess_mode: Option<bool>,
+    /// Tests: `false` keeps the sparse searches on every graph.
+    #[cfg(test)]
+    dense_mode: Option<bool>,
 }
 
 impl Matcher {
@@ -611,6 +626,7 @@ impl Matcher {
         reserve_total(&mut self.held, cols);
         reserve_total(&mut self.queue, rows * (REDUCE_BIDS + 1));
         reserve_total(&mut self.result, rows);
+        self.dense.reserve(rows, cols);
     }
 
     /// Solves max weight matching; returns, per row, the matched column or None.
@@ -622,6 +638,7 @@ impl Matcher {
         let worth = self.guess_mode.unwrap_or(worth);
         // Whichever way this solve goes, a solver warm on a shape allocates nothing for it.
         self.reserve(g.rows(), g.cols());
+        self.shared = self.dense_wanted() && dense::shared_columns(g);
         self.cols.clear();
         if worth && self.find_families(g) {
             self.guess_prices(g);
@@ -643,6 +660,7 @@ impl Matcher {
     /// rows are not alike robots, where the guess finds no families and only costs time).
     pub fn solve_from_zero(&mut self, g: &Bigraph) -> &[Option<usize>] {
         self.reserve(g.rows(), g.cols());
+        self.shared = self.dense_wanted() && dense::shared_columns(g);
         self.assign_from_zero(g)
     }
 
@@ -657,6 +675,10 @@ impl Matcher {
     /// Places the rows `reduce_rows` left unplaced, in order; returns whether the result is
     /// optimal (as `assign_checked`).
     fn assign_rest_checked(&mut self, g: &Bigraph) -> bool {
+        if self.shared {
+            self.dense.place_rest(g, &mut self.rows, &mut self.cols);
+            return !self.cols.iter().any(|n| n.is_free() && n.pot < 0.0);
+        }
         self.search.start_phase(g.rows(), g.cols());
         for row in 0..g.rows() {
             if self.rows[row].mate == NONE {
@@ -679,6 +701,8 @@ impl Matcher {
     #[cfg(test)]
     fn solve_from(&mut self, g: &Bigraph, v: &[f64]) -> &[Option<usize>] {
         assert!(v.len() == g.cols() && v.iter().all(|&v| v <= 0.0));
+        self.reserve(g.rows(), g.cols());
+        self.shared = self.dense_wanted() && dense::shared_columns(g);
         self.cols.clear();
         self.cols.extend(v.iter().map(|&v| ColNode::fresh(v)));
         if self.assign_checked(g) {
@@ -701,11 +725,41 @@ impl Matcher {
     fn assign_rows(&mut self, g: &Bigraph) {
         self.rows.clear();
         self.rows.resize(g.rows(), RowNode::FRESH);
+        if self.shared {
+            self.dense.place_rest(g, &mut self.rows, &mut self.cols);
+            return;
+        }
         self.search.start_phase(g.rows(), g.cols());
         for row in 0..g.rows() {
             self.search
                 .place::<_, false>(g, &mut self.rows, &mut self.cols, row);
         }
+    }
+
+    /// Tests: a solver that takes the dense searches on shared-columns graphs (`true`, as
+    /// `new`) or never (`false`).
+    #[cfg(test)]
+    pub(crate) fn with_dense(on: bool) -> Self {
+        Self {
+            dense_mode: Some(on),
+            ..Self::default()
+        }
+    }
+
+    /// Tests: whether `g` is a graph the dense searches take.
+    #[cfg(test)]
+    pub(crate) fn has_shared_columns(g: &Bigraph) -> bool {
+        dense::shared_columns(g)
+    }
+
+    /// Whether shared-columns graphs take the dense searches (always, but in tests that
+    /// compare them with the sparse ones).
+    fn dense_wanted(&self) -> bool {
+        #[cfg(test)]
+        if let Some(on) = self.dense_mode {
+            return on;
+        }
+        true
     }
 
     /// Total weight of the last matching returned by `solve` on `g`.
@@ -826,6 +880,7 @@ pub fn total_weight(g: &Bigraph, m: &[Option<usize>]) -> Option<f64> {
     Some(total)
 }
 
+mod dense;
 mod guess;
 #[cfg(test)]
 mod tests;

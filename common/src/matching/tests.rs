@@ -92,6 +92,63 @@ fn family_graph(
     }
 }
 
+/// Graphs whose rows share their columns (one family, all robots at the depot; dense
+/// matrices with and without ties; fewer and more columns than rows): the dense searches
+/// give the sparse searches' matching, row for row, with the price guess forced on, off, or
+/// as `solve` decides; and the optimum where brute force can tell.
+#[test]
+fn dense_searches_give_the_sparse_matching() {
+    let mut rng = Mix(0xDE_45E);
+    let mut g = Bigraph::new();
+    for case in 0..900 {
+        let rows = 2 + rng.below(if case % 10 == 0 { 120 } else { 12 });
+        let cols = 1 + rng.below(rows + 8);
+        match case % 3 {
+            0 => family_graph(&mut g, &mut rng, rows, cols, 1, cols),
+            1 => random_graph(&mut g, &mut rng, rows, cols, 1.0, true),
+            _ => random_graph(&mut g, &mut rng, rows, cols, 1.0, false),
+        }
+        assert!(dense::shared_columns(&g), "case {case}: {g:?}");
+        for guess in [Some(true), Some(false), None] {
+            let (mut sparse, mut dense) = (Matcher::with_dense(false), Matcher::with_dense(true));
+            sparse.guess_mode = guess;
+            dense.guess_mode = guess;
+            let want = sparse.solve(&g).to_vec();
+            assert_eq!(
+                dense.solve(&g),
+                want.as_slice(),
+                "case {case}, guess {guess:?}: {g:?}"
+            );
+            if rows <= 6 && cols <= 7 {
+                let (best, _) = brute_force(&g);
+                assert!(close(dense.total(&g), best), "case {case}: {g:?}");
+            }
+        }
+    }
+}
+
+/// Which graphs the dense searches take: two rows or more, the same columns in every row,
+/// strictly increasing.
+#[test]
+fn shared_columns_are_told_apart() {
+    let shared = |rows: &[&[(usize, f64)]]| dense::shared_columns(&graph(5, rows));
+    assert!(shared(&[&[(0, 1.0), (3, 2.0)], &[(0, 4.0), (3, 0.0)]]));
+    assert!(!shared(&[&[(0, 1.0), (3, 2.0)]]), "one row");
+    assert!(
+        !shared(&[&[(0, 1.0), (3, 2.0)], &[(0, 4.0), (2, 1.0)]]),
+        "other columns"
+    );
+    assert!(
+        !shared(&[&[(0, 1.0), (3, 2.0)], &[(0, 4.0)]]),
+        "fewer columns"
+    );
+    assert!(
+        !shared(&[&[(3, 1.0), (0, 2.0)], &[(3, 4.0), (0, 1.0)]]),
+        "not increasing"
+    );
+    assert!(!shared(&[&[], &[]]), "no edges");
+}
+
 /// The price guess, forced on small graphs of alike rows, gives the optimum.
 #[test]
 fn alike_rows_match_brute_force() {
