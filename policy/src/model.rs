@@ -88,6 +88,24 @@ pub fn parameter_count(model: &pb::ModelProto) -> usize {
     graph.initializer.iter().map(size).sum::<usize>() + consts
 }
 
+/// Called between the stages of loading a file (after the graph is read, after it is typed,
+/// after it is optimised); see [`set_stage_hook`].
+static STAGE_HOOK: std::sync::OnceLock<fn()> = std::sync::OnceLock::new();
+
+/// Sets, once per process, a function [`LoadedModel::load`] calls between its stages: a
+/// robot-node gives back there the code pages the finished stage ran (each stage runs code
+/// of its own, which would otherwise add up in the load's peak memory). Later calls are
+/// ignored.
+pub fn set_stage_hook(hook: fn()) {
+    let _ = STAGE_HOOK.set(hook);
+}
+
+fn stage_done() {
+    if let Some(hook) = STAGE_HOOK.get() {
+        hook();
+    }
+}
+
 impl LoadedModel {
     /// Reads (a regular file of at most [`POLICY_FILE_MAX`] bytes), checks and optimises the
     /// file at `path`.
@@ -138,6 +156,7 @@ impl LoadedModel {
             .model_for_proto_model(&proto)
             .map_err(tract_err("read the graph"))?;
         drop(proto);
+        stage_done();
         let t = model.symbols.sym("T");
         let r = model.symbols.sym("R");
         let dim = |a: Axis| -> TDim {
@@ -160,6 +179,7 @@ impl LoadedModel {
         let typed = model
             .into_typed()
             .map_err(tract_err("type the graph with the contract's input shapes"))?;
+        stage_done();
         for (ix, out) in interface.outputs.iter().enumerate() {
             let fact = typed
                 .output_fact(ix)
@@ -203,6 +223,7 @@ impl LoadedModel {
             .map_err(tract_err("optimise the graph"))?
             .into_runnable()
             .map_err(tract_err("make the graph runnable"))?;
+        stage_done();
         // A dry run on zero inputs (3 tasks x 2 robots where dynamic): a graph that cannot run
         // is refused now, before any robot moves.
         let size = |a: Axis| match contract.axis_size(a) {

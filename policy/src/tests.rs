@@ -423,3 +423,22 @@ fn bench_matmul_orientation() {
         );
     }
 }
+
+/// The stage hook (a robot-node's release of the code pages each stage ran) is called after
+/// each of the three stages of a load: the graph read, typed, optimised and made runnable.
+#[test]
+fn a_load_calls_the_stage_hook_between_its_stages() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static CALLS: AtomicUsize = AtomicUsize::new(0);
+    fn count() {
+        CALLS.fetch_add(1, Ordering::SeqCst);
+    }
+    crate::model::set_stage_hook(count);
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../policies/expert-incentive-bigcam.onnx");
+    // Other tests of this binary may load files meanwhile and count too: at least three.
+    let before = CALLS.load(Ordering::SeqCst);
+    LoadedModel::load(&path).expect("the shipped expert incentive loads");
+    let calls = CALLS.load(Ordering::SeqCst) - before;
+    assert!(calls >= 3, "{calls} calls");
+}

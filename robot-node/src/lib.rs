@@ -31,6 +31,8 @@ pub const ABOUT: &str = "One robot of an MRTA-CT swarm run";
 /// Runs one robot until the world says Stop. Errors when a promised message does not come in
 /// time or the world-sim disappears.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    release_clean_file_pages();
+    mrta_policy::model::set_stage_hook(release_clean_file_pages);
     let scenario = read_robots_scenario(&args.run.scenario)?;
     let env = Env::new(&scenario);
     if args.robot >= env.robots {
@@ -71,7 +73,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let node = Node::new(env, brain);
     release_freed_memory();
-    release_loader_code();
+    release_clean_file_pages();
     let handshake = Handshake {
         scenario: sha256_hex(scenario.to_json().as_bytes()),
         seed: args.run.seed,
@@ -101,57 +103,89 @@ fn release_freed_memory() {
     }
 }
 
-/// Unmaps the pages of this program's machine code that the process has touched so far
-/// (`madvise(MADV_DONTNEED)` on the executable's `r-xp` mappings, Linux only): most of them
-/// ran once, to parse the scenario and to load and optimise the policy (tract's optimiser
-/// alone touches about 12 MiB of code). The code is the file's, unmodified, so a page used
-/// again is mapped again from the page cache on its next call; nothing else changes (the
-/// writable and relocated mappings are left alone). The robot's resident set then holds the
-/// code the decisions and zenoh use, not the loader's on top.
+/// Unmaps the pages of this program's file that the process has touched so far and never
+/// written (`madvise(MADV_DONTNEED)` on the executable's private, non-writable mappings
+/// that hold no anonymous page, by `/proc/self/smaps`; Linux only): its machine code (`r-xp`)
+/// and its read-only data (`r--p`: the dynamic relocations, which the loader reads once at
+/// start, constants, unwinding tables). Called twice: before the policy is loaded, so that
+/// the load's peak does not hold what the dynamic loader and the start-up read (the 2.4 MB
+/// of relocations first), and after, so that the robot's resident set holds the code the
+/// decisions and zenoh use and not the loader's (tract's optimiser alone touches about
+/// 12 MiB of code). The pages are the file's, unmodified, so a page used again is mapped
+/// again from the page cache with the same bytes; a mapping with a page of its own (the
+/// relocated `.data.rel.ro`, the writable data) is left alone.
 #[allow(unsafe_code)]
-fn release_loader_code() {
+fn release_clean_file_pages() {
     #[cfg(target_os = "linux")]
     {
         use std::os::unix::fs::MetadataExt;
-        // The executable's file, by inode: a mapping is touched only if it maps that file
-        // (a nonzero inode, so never anonymous memory) with read and execute rights and no
-        // write, privately.
-        let (Ok(exe), Ok(maps)) = (
+        let (Ok(exe), Ok(smaps)) = (
             std::fs::metadata("/proc/self/exe"),
-            std::fs::read_to_string("/proc/self/maps"),
+            std::fs::read_to_string("/proc/self/smaps"),
         ) else {
             return;
         };
-        for line in maps.lines() {
-            // range, perms, offset, device, inode, path.
-            let fields: Vec<&str> = line.split_whitespace().collect();
-            let (Some(range), Some(&perms), Some(inode)) =
-                (fields.first(), fields.get(1), fields.get(4))
-            else {
-                continue;
-            };
-            let Ok(inode) = inode.parse::<u64>() else {
-                continue;
-            };
-            if perms != "r-xp" || inode == 0 || inode != exe.ino() {
-                continue;
-            }
-            let Some((a, b)) = range.split_once('-') else {
-                continue;
-            };
-            let (Ok(a), Ok(b)) = (usize::from_str_radix(a, 16), usize::from_str_radix(b, 16))
-            else {
-                continue;
-            };
-            // SAFETY: a private, read-only mapping of a file (the executable's code, never
-            // written: no relocation lands in code): after MADV_DONTNEED its pages fault back
-            // in from the file with the same bytes. (A debugger's breakpoints in those pages
-            // would be lost; robot-nodes do not run under one in a swarm run.)
+        for (a, b) in clean_file_mappings(&smaps, exe.ino()) {
+            // SAFETY: a private mapping of the executable's file without write rights whose
+            // pages are all still the file's (no anonymous or swapped page: nothing was ever
+            // written to it, and nothing can be without write rights): after MADV_DONTNEED
+            // its pages fault back in from the file with the same bytes. (A debugger's
+            // breakpoints in those pages would be lost; robot-nodes do not run under one in
+            // a swarm run.)
             unsafe {
                 libc::madvise(a as *mut libc::c_void, b - a, libc::MADV_DONTNEED);
             }
         }
     }
+}
+
+/// The address ranges of `smaps` (the text of `/proc/PID/smaps`) that map the file with inode
+/// `inode` privately, readable but not writable, with no anonymous (written, copied) or
+/// swapped page.
+fn clean_file_mappings(smaps: &str, inode: u64) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    // The mapping being read: its range if it qualifies so far.
+    let mut current: Option<(usize, usize)> = None;
+    let mut finish = |current: &mut Option<(usize, usize)>| {
+        if let Some(r) = current.take() {
+            out.push(r);
+        }
+    };
+    for line in smaps.lines() {
+        let fields: Vec<&str> = line.split_whitespace().collect();
+        let is_header = fields
+            .first()
+            .is_some_and(|f| f.contains('-') && !f.ends_with(':'));
+        if is_header {
+            finish(&mut current);
+            // range, perms, offset, device, inode, path.
+            let (Some(range), Some(&perms), Some(ino)) =
+                (fields.first(), fields.get(1), fields.get(4))
+            else {
+                continue;
+            };
+            let ours = ino.parse::<u64>().is_ok_and(|i| i != 0 && i == inode);
+            if !ours || !(perms == "r-xp" || perms == "r--p") {
+                continue;
+            }
+            let Some((a, b)) = range.split_once('-') else {
+                continue;
+            };
+            if let (Ok(a), Ok(b)) = (usize::from_str_radix(a, 16), usize::from_str_radix(b, 16)) {
+                current = (a < b).then_some((a, b));
+            }
+        } else if let (Some(&key), Some(kib)) = (fields.first(), fields.get(1)) {
+            // A page written through a private mapping becomes anonymous (and may be swapped
+            // out). `Private_Dirty` would not tell: it also counts the file's own pages while
+            // the page cache has not written them back (a binary just built).
+            let private = matches!(key, "Anonymous:" | "Swap:");
+            if private && *kib != "0" {
+                current = None;
+            }
+        }
+    }
+    finish(&mut current);
+    out
 }
 
 fn exit_on_lifeline(robot: u32) {
@@ -478,17 +512,57 @@ mod tests {
             .expect("RssFile")
     }
 
-    /// Unmapping the touched code pages lowers the resident file pages, and the code that runs
-    /// afterwards (here, the SPEC's tie-break and a scenario's generation) still gives the
-    /// same results.
+    /// Which mappings of `smaps` are dropped: the executable's read-only private ones whose
+    /// pages are all the file's (dirty in the page cache too: a binary just built); not one
+    /// with an anonymous or swapped page (the relocated data), not a writable or shared one,
+    /// not another file's or anonymous memory.
     #[test]
-    fn releasing_the_loader_code_keeps_the_program_working() {
+    fn only_clean_read_only_mappings_of_the_executable_are_dropped() {
+        let smaps = "\
+55f0000000-55f0001000 r--p 00000000 fd:01 77 /bin/robot
+Rss:                   4 kB
+Private_Dirty:         0 kB
+Anonymous:             0 kB
+Swap:                  0 kB
+55f0001000-55f0003000 r-xp 00001000 fd:01 77 /bin/robot
+Rss:                   8 kB
+Private_Dirty:         8 kB
+Anonymous:             0 kB
+Swap:                  0 kB
+55f0003000-55f0004000 r--p 00003000 fd:01 77 /bin/robot
+Private_Dirty:         4 kB
+Anonymous:             4 kB
+55f0004000-55f0005000 r--p 00004000 fd:01 77 /bin/robot
+Private_Dirty:         0 kB
+Anonymous:             0 kB
+Swap:                  8 kB
+55f0005000-55f0006000 rw-p 00005000 fd:01 77 /bin/robot
+Private_Dirty:         0 kB
+55f0006000-55f0007000 r-xp 00000000 fd:01 78 /lib/libc.so.6
+Private_Dirty:         0 kB
+7f00000000-7f00001000 r--p 00000000 00:00 0
+Private_Dirty:         0 kB
+7f00001000-7f00002000 r--s 00000000 fd:01 77 /bin/robot
+Private_Dirty:         0 kB
+";
+        assert_eq!(
+            super::clean_file_mappings(smaps, 77),
+            vec![(0x55f0000000, 0x55f0001000), (0x55f0001000, 0x55f0003000)]
+        );
+        assert!(super::clean_file_mappings(smaps, 0).is_empty(), "anonymous");
+    }
+
+    /// Unmapping the touched clean pages lowers the resident file pages, and the code that
+    /// runs afterwards (here, the SPEC's tie-break and a scenario's generation) still gives
+    /// the same results.
+    #[test]
+    fn releasing_clean_file_pages_keeps_the_program_working() {
         let before_values: Vec<f64> = (0..50)
             .map(|i| mrta_common::decision::tie_break(3, i))
             .collect();
         let scenario = mrta_common::preset::Preset::Bigcam.generate(40, 5, 7);
         let before = rss_file_kib();
-        super::release_loader_code();
+        super::release_clean_file_pages();
         let after = rss_file_kib();
         assert!(after < before, "RssFile {before} KiB -> {after} KiB");
         let after_values: Vec<f64> = (0..50)
