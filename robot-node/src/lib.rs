@@ -405,6 +405,9 @@ pub async fn serve(
     // Subscribed: the token says when this robot leaves, the sealed Hello that it is ready
     // (a token carries no tag, so anyone could declare one).
     let token = net.declare_alive(&keys.robot_alive(me)).await?;
+    // The session is open and every declaration made: the code that did it (zenoh's
+    // configuration, link and session set-up) runs no more.
+    release_clean_file_pages();
     let hello = Msg::Hello {
         robot: me,
         policy: shared
