@@ -2,9 +2,10 @@
 //! increasing order: the start of every episode, where all robots are at the depot and each
 //! row keeps the same heaviest edges. The graph is then a dense `rows x m` matrix on its `m`
 //! columns, and the shortest augmenting path searches run over contiguous arrays indexed by
-//! the column's place in that list: a relaxation is one pass over a row's weights and the
-//! choice of the next column one pass over the tentative distances, loops without
-//! indirection that the compiler vectorises.
+//! the column's place in that list: a relaxation is one pass over a row's weights that also
+//! finds the smallest tentative distance, and the choice of the next column one pass over the
+//! tentative distances for the lowest place at it (a free one first): loops without
+//! indirection or frontier bookkeeping.
 //!
 //! The searches are those of `Search::place` step for step: the same distances by the same
 //! expressions, the same order of the rows, the same ties (smallest distance, then a free
@@ -235,9 +236,9 @@ impl Dense {
 
     /// Relaxes the columns from row `s` at distance `base` (`Search::relax` without families;
     /// the source, without `CLAMP`, from potential 0, and without the bound, which leaves out
-    /// only columns the search can never take before its sink), and finds the closest column
-    /// of the frontier in the same pass (over four lanes, each keeping its lowest place at its
-    /// smallest distance and whether another place is at that distance too).
+    /// only columns the search can never take before its sink); returns the smallest
+    /// tentative distance of the frontier after it (`INFINITY` if the frontier is empty),
+    /// found in the same pass over four lanes.
     fn relax<const CLAMP: bool>(
         &mut self,
         g: &Bigraph,
