@@ -107,11 +107,12 @@ fn release_freed_memory() {
 /// written (`madvise(MADV_DONTNEED)` on the executable's private, non-writable mappings
 /// that hold no anonymous page, by `/proc/self/smaps`; Linux only): its machine code (`r-xp`)
 /// and its read-only data (`r--p`: the dynamic relocations, which the loader reads once at
-/// start, constants, unwinding tables). Called twice: before the policy is loaded, so that
-/// the load's peak does not hold what the dynamic loader and the start-up read (the 2.4 MB
-/// of relocations first), and after, so that the robot's resident set holds the code the
-/// decisions and zenoh use and not the loader's (tract's optimiser alone touches about
-/// 12 MiB of code). The pages are the file's, unmodified, so a page used again is mapped
+/// start, constants, unwinding tables). Called before the policy is loaded, so that the
+/// load's peak does not hold what the dynamic loader and the start-up read (the 2.4 MB of
+/// relocations first); between the load's stages (`mrta_policy::model::set_stage_hook`), so
+/// that each stage's code leaves before the next runs; after loading, so that the robot's
+/// resident set holds the code the decisions and zenoh use and not the loader's (tract's
+/// optimiser alone touches about 12 MiB of code); and once the zenoh session is open. The pages are the file's, unmodified, so a page used again is mapped
 /// again from the page cache with the same bytes; a mapping with a page of its own (the
 /// relocated `.data.rel.ro`, the writable data) is left alone.
 #[allow(unsafe_code)]

@@ -55,11 +55,20 @@ pub fn mrta_run(args: &[&str]) -> Child {
 
 /// `mrta ARGS..` started with no standard input and its output piped.
 pub fn mrta<S: AsRef<std::ffi::OsStr>>(args: impl IntoIterator<Item = S>) -> Child {
+    spawn(args, Stdio::piped(), Stdio::piped())
+}
+
+/// The binary with `args`, no standard input, and these outputs.
+fn spawn<S: AsRef<std::ffi::OsStr>>(
+    args: impl IntoIterator<Item = S>,
+    stdout: Stdio,
+    stderr: Stdio,
+) -> Child {
     Command::new(MRTA)
         .args(args)
         .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
+        .stdout(stdout)
+        .stderr(stderr)
         .spawn()
         .expect("mrta starts")
 }
@@ -72,13 +81,7 @@ pub fn mrta_logged<S: AsRef<std::ffi::OsStr>>(
     log: &std::path::Path,
 ) -> Child {
     let file = std::fs::File::create(log).expect("a log file for the child");
-    Command::new(MRTA)
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(file)
-        .spawn()
-        .expect("mrta starts")
+    spawn(args, Stdio::null(), Stdio::from(file))
 }
 
 /// The last 4 KiB of each log file, named, for a failure message.

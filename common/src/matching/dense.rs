@@ -109,7 +109,8 @@ impl Dense {
         let best = min_over(ws, &self.pot, |w, v| -w - 0.0 - v);
         let (d, free, j) = match best {
             Some(d) => {
-                let (j, free) = self.first_at(ws, d, |w, v| -w - 0.0 - v);
+                let dists = ws.iter().zip(&self.pot).map(|(&w, &v)| -w - 0.0 - v);
+                let (j, free) = self.first_at(dists, d);
                 (d, free, j)
             }
             None => (f64::INFINITY, false, NONE),
@@ -129,12 +130,12 @@ impl Dense {
         true
     }
 
-    /// The lowest place `j` whose distance `f(w_j, v_j)` is `d`, a free one first: (place,
-    /// free).
-    fn first_at(&self, ws: &[f64], d: f64, f: impl Fn(f64, f64) -> f64) -> (u32, bool) {
+    /// The lowest place whose distance (from `dists`, by place) is `d`, a free one first:
+    /// (place, free); `NONE` if none is.
+    fn first_at(&self, dists: impl Iterator<Item = f64>, d: f64) -> (u32, bool) {
         let mut taken = NONE;
-        for (j, (&w, &v)) in ws.iter().zip(&self.pot).enumerate() {
-            if f(w, v) == d {
+        for (j, o) in dists.enumerate() {
+            if o == d {
                 if self.mate[j] == NONE {
                     return (j as u32, true);
                 }
@@ -158,7 +159,7 @@ impl Dense {
             // The closest frontier column: smallest distance, then free, then lowest place.
             let d = closest;
             let (j, free) = if d < f64::INFINITY {
-                self.first_open_at(d)
+                self.first_at(self.open.iter().copied(), d)
             } else {
                 (NONE, false)
             };
@@ -216,22 +217,6 @@ impl Dense {
         self.open.fill(f64::INFINITY);
         self.done.clear();
         self.scanned.clear();
-    }
-
-    /// The lowest frontier place at distance `d`, a free one first: (place, free).
-    fn first_open_at(&self, d: f64) -> (u32, bool) {
-        let mut taken = NONE;
-        for (j, &o) in self.open.iter().enumerate() {
-            if o == d {
-                if self.mate[j] == NONE {
-                    return (j as u32, true);
-                }
-                if taken == NONE {
-                    taken = j as u32;
-                }
-            }
-        }
-        (taken, false)
     }
 
     /// Relaxes the columns from row `s` at distance `base` (`Search::relax` without families;

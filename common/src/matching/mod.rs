@@ -51,7 +51,7 @@
 //! keeps the same heaviest edges: the graph is a dense matrix on one list of columns. There the
 //! searches run over arrays indexed by the column's place in that list (`dense`), step for step
 //! the searches above with the same ties, so the matching is the same bit for bit; one pass over
-//! a row's weights relaxes the columns and finds the closest.
+//! a row's weights relaxes the columns and finds the smallest tentative distance.
 //!
 //! # Ties and determinism
 //!
@@ -637,8 +637,7 @@ impl Matcher {
         #[cfg(test)]
         let worth = self.guess_mode.unwrap_or(worth);
         // Whichever way this solve goes, a solver warm on a shape allocates nothing for it.
-        self.reserve(g.rows(), g.cols());
-        self.shared = self.dense_wanted() && dense::shared_columns(g);
+        self.begin(g);
         self.cols.clear();
         if worth && self.find_families(g) {
             self.guess_prices(g);
@@ -659,8 +658,7 @@ impl Matcher {
     /// Solves max weight matching from zero prices, without the price guess (for graphs whose
     /// rows are not alike robots, where the guess finds no families and only costs time).
     pub fn solve_from_zero(&mut self, g: &Bigraph) -> &[Option<usize>] {
-        self.reserve(g.rows(), g.cols());
-        self.shared = self.dense_wanted() && dense::shared_columns(g);
+        self.begin(g);
         self.assign_from_zero(g)
     }
 
@@ -701,8 +699,7 @@ impl Matcher {
     #[cfg(test)]
     fn solve_from(&mut self, g: &Bigraph, v: &[f64]) -> &[Option<usize>] {
         assert!(v.len() == g.cols() && v.iter().all(|&v| v <= 0.0));
-        self.reserve(g.rows(), g.cols());
-        self.shared = self.dense_wanted() && dense::shared_columns(g);
+        self.begin(g);
         self.cols.clear();
         self.cols.extend(v.iter().map(|&v| ColNode::fresh(v)));
         if self.assign_checked(g) {
@@ -750,6 +747,12 @@ impl Matcher {
     #[cfg(test)]
     pub(crate) fn has_shared_columns(g: &Bigraph) -> bool {
         dense::shared_columns(g)
+    }
+
+    /// Readies a solve of `g`: the buffers sized for it, and whether its searches run dense.
+    fn begin(&mut self, g: &Bigraph) {
+        self.reserve(g.rows(), g.cols());
+        self.shared = self.dense_wanted() && dense::shared_columns(g);
     }
 
     /// Whether shared-columns graphs take the dense searches (always, but in tests that
