@@ -497,6 +497,7 @@ fn policy_bench_splits_a_files_decisions_into_stages() {
             robots: 4,
             seed: 2,
             ops: file.starts_with("capam"),
+            repeat: if file.starts_with("bigcam") { 3 } else { 0 },
         };
         let text = mrta_policy::tools::bench_file(&path, &args).expect("bench");
         let ran: usize = text
@@ -517,6 +518,19 @@ fn policy_bench_splits_a_files_decisions_into_stages() {
                 .and_then(|v| v.parse().ok())
                 .unwrap_or_else(|| panic!("{file}: {line:?}"));
             assert!(ms > 0.0 && ms.is_finite(), "{file}: {line}");
+        }
+        // --repeat: each decision's inference that many more times, their median.
+        let warm = text
+            .lines()
+            .find(|l| l.starts_with("inference, warm: median "));
+        if args.repeat > 0 {
+            let line = warm.unwrap_or_else(|| panic!("{file}: no warm line:\n{text}"));
+            let words: Vec<&str> = line.split_whitespace().collect();
+            let ms: f64 = words[3].parse().unwrap_or_else(|_| panic!("{line:?}"));
+            assert!(ms > 0.0 && ms.is_finite(), "{line}");
+            assert_eq!(words[6], (ran * args.repeat).to_string(), "{line}");
+        } else {
+            assert!(warm.is_none(), "{text}");
         }
         if args.ops {
             // The profile names the plan's operators, the matrix products among them.
@@ -540,6 +554,7 @@ fn policy_bench_splits_a_files_decisions_into_stages() {
         robots: 1,
         seed: 0,
         ops: false,
+        repeat: 0,
     };
     let err = mrta_policy::tools::bench_file(&missing, &args).expect_err("no file");
     assert!(

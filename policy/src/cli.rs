@@ -96,6 +96,11 @@ pub struct BenchArgs {
     /// little to every node) and list where the inference's time goes.
     #[arg(long, requires = "policy")]
     pub ops: bool,
+    /// With --policy: also run each decision's inference this many more times on the same
+    /// inputs, back to back, and report their median as `inference, warm` (the peer's
+    /// measurement: one input in a loop, caches warm); 0 runs none.
+    #[arg(long, default_value_t = 0, requires = "policy")]
+    pub repeat: usize,
 }
 
 /// An architecture by name, for `--arch` values.

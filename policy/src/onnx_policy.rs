@@ -68,6 +68,10 @@ pub struct StageTimes {
     pub features: Vec<f64>,
     /// The model's run (tract).
     pub inference: Vec<f64>,
+    /// With `repeat` > 0: each decision's inference run `repeat` more times on the same
+    /// inputs right after it, one entry per run.
+    pub warm: Vec<f64>,
+    pub repeat: usize,
     /// From the outputs to the choice: the weights and the matching (incentive), or the
     /// masked argmax / draw (direct).
     pub select: Vec<f64>,
@@ -241,6 +245,11 @@ impl OnnxPolicy {
                 .by_node
                 .is_some()
         });
+        let repeat = self
+            .stages
+            .as_ref()
+            .map_or(0, |s| s.lock().unwrap_or_else(|e| e.into_inner()).repeat);
+        let again = (repeat > 0).then(|| inputs.clone());
         let out = if profile {
             let stages = self.stages.as_ref().map(Arc::clone);
             state.run_plan_with_eval(inputs, move |ctx, op_state, node, input| {
@@ -276,6 +285,19 @@ impl OnnxPolicy {
         };
         if let (Some(start), Some(built)) = (start, built) {
             self.last_infer = Some((built, start.elapsed().as_secs_f64() - built));
+        }
+        if let (Some(inputs), Some(stages)) = (again, &self.stages) {
+            let mut warm = Vec::with_capacity(repeat);
+            for _ in 0..repeat {
+                let t = Instant::now();
+                state.run(inputs.clone())?;
+                warm.push(t.elapsed().as_secs_f64());
+            }
+            stages
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .warm
+                .extend(warm);
         }
         out
     }

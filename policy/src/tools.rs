@@ -300,6 +300,7 @@ pub fn bench_file(path: &Path, args: &crate::cli::BenchArgs) -> anyhow::Result<S
     let stages = Arc::new(std::sync::Mutex::new(StageTimes::default()));
     let start = StageTimes {
         by_node: args.ops.then(Vec::new),
+        repeat: args.repeat,
         ..StageTimes::default()
     };
     let (seconds, fallbacks) = time_decisions(&model, &env, args.decisions, Some((&stages, start)));
@@ -337,6 +338,16 @@ pub fn bench_file(path: &Path, args: &crate::cli::BenchArgs) -> anyhow::Result<S
         "(over the decisions that ran the model; features: the crop and the input tensors; \
          inference: tract's run; {what}: from the outputs to the choice; policy: the three)"
     )?;
+    if !st.warm.is_empty() {
+        writeln!(
+            s,
+            "inference, warm: median {:.3} ms over {} runs ({} more runs of each decision's \
+             inputs right after its own, as the peer's loop)",
+            median(&mut st.warm) * 1e3,
+            st.warm.len(),
+            args.repeat
+        )?;
+    }
     if let Some(nodes) = &st.by_node {
         write_op_profile(&mut s, nodes, st.inference.len())?;
     }
