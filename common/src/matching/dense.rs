@@ -240,9 +240,10 @@ impl Dense {
     /// Relaxes the columns from row `s` at distance `base` (`Search::relax` without families;
     /// the source, without `CLAMP`, from potential 0, and without the bound, which leaves out
     /// only columns the search can never take before its sink); returns the closest frontier
-    /// column after it, found in the same pass over four lanes: its distance (`INFINITY` if
-    /// the frontier is empty) and its `tie` key, the least among the columns at that distance
-    /// (a free one first, then the lowest place), as `first_at` would choose.
+    /// column after it: its distance (`INFINITY` if the frontier is empty) and its `tie` key,
+    /// the least among the columns at that distance (a free one first, then the lowest
+    /// place), as `first_at` would choose; found in the same pass (the AVX2 kernel) or in a
+    /// second one over the distances (the portable loop).
     fn relax<const CLAMP: bool>(
         &mut self,
         g: &Bigraph,
@@ -546,8 +547,9 @@ const LANES: usize = 4;
 const ACC: usize = 4;
 
 /// Rows shorter than this relax in the portable kernel even where AVX2 is there: over a few
-/// chunks, the AVX2 kernel's set-up and its 16 lanes' final comparison cost more than it
-/// saves (measured: the 100x12 first decision, 12 columns, 4.2 -> 5.0 us with AVX2).
+/// chunks the AVX2 kernel's set-up and the final comparison of its 16 lanes weigh most (the
+/// 100x12 first decision, 12 columns, read 4.2 us before and 5.0 us with AVX2 on every row,
+/// in noisy runs; no gain there in any case).
 const AVX2_FROM: usize = 32;
 
 /// The place of global column `t` in the increasing `list`.
