@@ -1,7 +1,7 @@
 //! One robot's decision logic: its own state, its knowledge and its policy. The local engine
 //! runs M of these in one process; each robot-node process runs one, unchanged.
 
-use crate::decision::{resolve, Pending, Policy, View, Workspace};
+use crate::decision::{resolve, BuiltinPolicy, Pending, Policy, View, Workspace};
 use crate::env::{Env, Target};
 use crate::geom::Point;
 use crate::knowledge::{Knowledge, RobotRecord, Stamp, TaskRecord};
@@ -28,6 +28,14 @@ impl std::fmt::Debug for RobotBrain {
 }
 
 impl RobotBrain {
+    /// One BiG-MRTA (expert) brain per robot of `env`, run seed `seed`: the local engine's
+    /// team of the benchmarks and the examples.
+    pub fn experts(env: &Env, seed: u64) -> Vec<RobotBrain> {
+        (0..env.robots)
+            .map(|k| RobotBrain::new(env, k, BuiltinPolicy::Expert.instantiate(seed, k)))
+            .collect()
+    }
+
     pub fn new(env: &Env, id: u32, mut policy: Box<dyn Policy>) -> Self {
         let know = Knowledge::initial(env);
         policy.prepare(env, &know);

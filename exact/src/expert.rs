@@ -1,6 +1,5 @@
 //! The online expert's episode as a plan: the warm start of the solver, and the floor under it.
 
-use mrta_common::decision::BuiltinPolicy;
 use mrta_common::env::Env;
 use mrta_common::local::{LocalEngine, Quiet};
 use mrta_common::robot::RobotBrain;
@@ -11,10 +10,7 @@ use crate::plan::Stop;
 /// its tasks done, and its executed routes as plan stops with what the world delivered at each
 /// arrival. A leg still under way when the episode ends is left out (it delivers nothing).
 pub fn expert_routes(env: &Env, seed: u64) -> (usize, Vec<Vec<Stop>>) {
-    let brains: Vec<RobotBrain> = (0..env.robots)
-        .map(|k| RobotBrain::new(env, k, BuiltinPolicy::Expert.instantiate(seed, k)))
-        .collect();
-    let mut engine = LocalEngine::new(env, brains);
+    let mut engine = LocalEngine::new(env, RobotBrain::experts(env, seed));
     let mut routes: Vec<Vec<Stop>> = vec![Vec::new(); env.robots as usize];
     // The stop each robot is travelling to, if any.
     let mut heading: Vec<Option<Stop>> = vec![None; env.robots as usize];

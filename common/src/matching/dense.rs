@@ -423,6 +423,23 @@ fn relax_avx2<const CLAMP: bool>(l: Lanes<'_>, s: u64, ps: f64, base: f64) -> (f
         step(c, open, pred, &mut d0, &mut k0);
         c += LANES;
     }
+    let rest = Lanes {
+        ws: &ws[n..],
+        pot: &pot[n..],
+        tie: &tie[n..],
+        open: &mut open[n..],
+        pred: &mut pred[n..],
+    };
+    if n < group {
+        // A short row: only the first running minimum was used, so only its lanes meet.
+        let (mut dists, mut keys) = ([0.0; LANES], [0i64; LANES]);
+        // SAFETY: stores of one register into arrays of its size.
+        unsafe {
+            _mm256_storeu_pd(dists.as_mut_ptr(), d0);
+            _mm256_storeu_si256(keys.as_mut_ptr().cast::<__m256i>(), k0);
+        }
+        return finish_lanes::<CLAMP, LANES>(rest, s, ps, base, dists, keys);
+    }
     let dist = [d0, d1, d2, d3];
     let key = [k0, k1, k2, k3];
     let (mut dists, mut keys) = ([0.0; LANES * ACC], [0i64; LANES * ACC]);
@@ -433,13 +450,6 @@ fn relax_avx2<const CLAMP: bool>(l: Lanes<'_>, s: u64, ps: f64, base: f64) -> (f
             _mm256_storeu_si256(keys.as_mut_ptr().add(a * LANES).cast::<__m256i>(), key[a]);
         }
     }
-    let rest = Lanes {
-        ws: &ws[n..],
-        pot: &pot[n..],
-        tie: &tie[n..],
-        open: &mut open[n..],
-        pred: &mut pred[n..],
-    };
     finish_lanes::<CLAMP, { LANES * ACC }>(rest, s, ps, base, dists, keys)
 }
 
@@ -546,11 +556,13 @@ const LANES: usize = 4;
 /// Running minima of the vector relaxations.
 const ACC: usize = 4;
 
-/// Rows shorter than this relax in the portable kernel even where AVX2 is there: over a few
-/// chunks the AVX2 kernel's set-up and the final comparison of its 16 lanes weigh most (the
-/// 100x12 first decision, 12 columns, read 4.2 us before and 5.0 us with AVX2 on every row,
-/// in noisy runs; no gain there in any case).
-const AVX2_FROM: usize = 32;
+/// Rows shorter than this relax in the portable kernel even where AVX2 is there. A row
+/// shorter than one group of `ACC` chunks uses one running minimum, so only its `LANES` lanes
+/// are compared at the end: from 8 columns that costs fewer instructions than the portable
+/// two passes (the 100x12 first decision, 12 columns: 80.7k -> 68.1k instructions under
+/// callgrind, the same time on a quiet machine, 13 % less on a loaded one); at 4 to 7
+/// columns (50x6) it measured the same as the portable loop.
+const AVX2_FROM: usize = 8;
 
 /// The place of global column `t` in the increasing `list`.
 fn place_of(list: &[u32], t: u32) -> u32 {

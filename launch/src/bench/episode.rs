@@ -3,7 +3,6 @@
 use std::fmt::Write;
 use std::time::Instant;
 
-use mrta_common::decision::BuiltinPolicy;
 use mrta_common::env::Env;
 use mrta_common::local::{LocalEngine, Quiet};
 use mrta_common::preset::Preset;
@@ -25,9 +24,7 @@ pub fn paper_seconds(tasks: usize, robots: u32) -> Option<f64> {
 }
 
 fn experts(env: &Env) -> Vec<RobotBrain> {
-    (0..env.robots)
-        .map(|k| RobotBrain::new(env, k, BuiltinPolicy::Expert.instantiate(0, k)))
-        .collect()
+    RobotBrain::experts(env, 0)
 }
 
 pub fn scenario(tasks: usize, robots: u32) -> Scenario {
