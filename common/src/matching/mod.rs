@@ -581,6 +581,8 @@ pub struct Matcher {
     table: Vec<u32>,
     /// The families as the sources of the price guess.
     families: Vec<RowNode>,
+    /// The columns as the price guess left them, for a second start from it.
+    guessed: Vec<ColNode>,
     /// Scratch: (weight, column) of the columns a family holds.
     held: Vec<(f64, u32)>,
     /// Scratch: the rows still to bid in `reduce_rows`.
@@ -608,6 +610,7 @@ impl Matcher {
     pub fn reserve(&mut self, rows: usize, cols: usize) {
         reserve_total(&mut self.rows, rows);
         reserve_total(&mut self.cols, cols);
+        reserve_total(&mut self.guessed, cols);
         self.search.start_phase(rows, cols);
         for v in [
             &mut self.family_of,
@@ -641,13 +644,16 @@ impl Matcher {
         self.cols.clear();
         if worth && self.find_families(g) {
             self.guess_prices(g);
+            self.guessed.clear();
+            self.guessed.extend_from_slice(&self.cols);
             self.reduce_rows(g);
             if self.assign_rest_checked(g) {
                 return self.finish();
             }
-            // A guessed price was left on a free column: the guess alone, then zero.
+            // A guessed price was left on a free column: the guess alone (kept, as it is a
+            // function of the graph only), then zero.
             self.cols.clear();
-            self.guess_prices(g);
+            self.cols.extend_from_slice(&self.guessed);
             if self.assign_checked(g) {
                 return self.finish();
             }
