@@ -183,6 +183,15 @@ impl Knowledge {
         changed
     }
 
+    /// Whether merging `other` into this knowledge would change nothing: no record of
+    /// `other` is newer than the one held.
+    pub fn covers(&self, other: &Knowledge) -> bool {
+        let mut robots = self.robots.iter().zip(&other.robots);
+        let mut tasks = self.tasks.iter().zip(&other.tasks);
+        robots.all(|(mine, theirs)| !theirs.stamp.newer_than(&mine.stamp))
+            && tasks.all(|(mine, theirs)| !theirs.stamp.newer_than(&mine.stamp))
+    }
+
     /// Installs a robot record if it is newer than the one held. Returns whether it was.
     pub fn offer_robot(&mut self, k: u32, rec: RobotRecord) -> bool {
         let slot = &mut self.robots[k as usize];

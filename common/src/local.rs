@@ -41,7 +41,7 @@ fn pair_mut<T>(v: &mut [T], a: usize, b: usize) -> (&mut T, &mut T) {
 pub struct LocalEngine<'e> {
     env: &'e Env,
     pub world: World,
-    /// `brains[k]` is robot k.
+    /// `brains[k]` is robot k. Their knowledge changes only through the engine (see `snap`).
     pub brains: Vec<RobotBrain>,
     pub decisions: Vec<Decision>,
     /// The robots in range of the current event's robot.
@@ -50,6 +50,16 @@ pub struct LocalEngine<'e> {
     released: usize,
     /// How many of the world's failures every robot has been given.
     failed: usize,
+    /// Which robots are known to know the same, so that a merge that would change nothing is
+    /// skipped. A snapshot is the deciding robot's knowledge at the end of an event (with the
+    /// releases and failures since, which every robot receives alike); per robot, `snap[k]`
+    /// names one whose every record robot k holds, at least as new, and `pure[k]` says that k
+    /// holds exactly it. A robot that knows exactly the snapshot another robot's knowledge
+    /// contains adds nothing to it.
+    snap: Vec<u64>,
+    pure: Vec<bool>,
+    /// The next snapshot's name.
+    next_snap: u64,
 }
 
 impl<'e> LocalEngine<'e> {
@@ -67,6 +77,10 @@ impl<'e> LocalEngine<'e> {
             decisions: Vec::new(),
             released: 0,
             failed: 0,
+            // Every robot starts with the same knowledge: snapshot 0.
+            snap: vec![0; env.robots as usize],
+            pure: vec![true; env.robots as usize],
+            next_snap: 1,
         }
     }
 
@@ -80,6 +94,8 @@ impl<'e> LocalEngine<'e> {
         let ev = next?;
         let r = ev.robot as usize;
         self.brains[r].begin(env, &ev);
+        // Its arrival may have added a record.
+        self.pure[r] = false;
         debug_assert_eq!(
             self.brains[r].state, self.world.robots[r],
             "robot {r} knows its own state"
@@ -96,7 +112,14 @@ impl<'e> LocalEngine<'e> {
         );
         for &k in &self.in_range {
             let (me, peer) = pair_mut(&mut self.brains, r, k);
-            me.know.merge(&peer.know);
+            if self.pure[k] && self.snap[k] == self.snap[r] {
+                // k knows exactly a snapshot that r's knowledge contains.
+                debug_assert!(me.know.covers(&peer.know), "robot {r} covers robot {k}");
+                continue;
+            }
+            if me.know.merge(&peer.know) > 0 {
+                self.pure[r] = false;
+            }
         }
         Some(ev)
     }
@@ -126,6 +149,10 @@ impl<'e> LocalEngine<'e> {
                     brain.know.fail(f.robot, f.at, f.time);
                 }
             }
+            // The only robot without that record: it knows less than its snapshot now. (It
+            // never takes part in an event again.)
+            self.pure[f.robot as usize] = false;
+            self.snap[f.robot as usize] = u64::MAX;
         }
         self.failed = failures.len();
     }
@@ -162,15 +189,28 @@ impl<'e> LocalEngine<'e> {
             in_range: self.in_range.clone(),
             released: self.released,
             failed: self.failed,
+            snap: self.snap.clone(),
+            pure: self.pure.clone(),
+            next_snap: self.next_snap,
         }
     }
 
     fn apply(&mut self, ev: &Event, action: Action, observer: &mut dyn Observer) {
         let r = ev.robot as usize;
         self.world.apply(self.env, ev.robot, action);
+        // r's knowledge now is a new snapshot. Each robot in range gave r all it knew at the
+        // start of the event and has not changed since, so after the merge it knows exactly
+        // what r knows.
+        let x = self.next_snap;
+        self.next_snap += 1;
+        self.snap[r] = x;
+        self.pure[r] = true;
         for &k in &self.in_range {
             let (me, peer) = pair_mut(&mut self.brains, r, k);
             peer.know.merge(&me.know);
+            debug_assert!(peer.know == me.know, "robot {k} knows what robot {r} knows");
+            self.snap[k] = x;
+            self.pure[k] = true;
         }
         self.decisions
             .push(Decision::new(ev.time, ev.robot, action));
@@ -204,4 +244,63 @@ impl<'e> LocalEngine<'e> {
 /// Runs an episode to its end. `brains[k]` must be robot k.
 pub fn run(env: &Env, brains: Vec<RobotBrain>, observer: &mut dyn Observer) -> Episode {
     LocalEngine::new(env, brains).run(observer).0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::preset::Preset;
+    use crate::scenario::FailureSpec;
+    use crate::variant::release_online;
+
+    /// The merges `begin_event` skips change nothing: after it, the deciding robot's knowledge
+    /// covers every robot's in range (what merging them all would give), on episodes with
+    /// unlimited and short ranges, tasks released online and robots failing; and after the
+    /// event every robot in range knows exactly what the decider knows. A skip taken on a
+    /// stale snapshot fails the first check.
+    #[test]
+    fn skipped_merges_would_change_nothing() {
+        let mut skipped = 0;
+        for (preset, tasks, robots, seed) in [
+            (Preset::Bigcam, 60, 8, 1),
+            (Preset::Capamtd, 80, 10, 2),
+            (Preset::Capamtd, 60, 12, 3),
+        ] {
+            let mut s = preset.generate(tasks, robots, seed);
+            release_online(&mut s, 0.4, seed);
+            s.failures = vec![
+                FailureSpec {
+                    robot: 1,
+                    time: None,
+                    event: Some(15),
+                },
+                FailureSpec {
+                    robot: 3,
+                    time: Some(120.0),
+                    event: None,
+                },
+            ];
+            let env = Env::new(&s);
+            let mut engine = LocalEngine::new(&env, RobotBrain::experts(&env, seed));
+            let mut events = 0;
+            while let Some(ev) = engine.begin_event() {
+                let r = ev.robot as usize;
+                for &k in &engine.in_range {
+                    assert!(
+                        engine.brains[r].know.covers(&engine.brains[k].know),
+                        "{preset} {tasks}x{robots}: event {events}, robot {r} lacks what robot \
+                         {k} knows"
+                    );
+                    skipped += usize::from(engine.pure[k] && engine.snap[k] == engine.snap[r]);
+                }
+                engine.finish_event(&ev, &mut Quiet);
+                for &k in &engine.in_range {
+                    assert_eq!(engine.brains[k].know, engine.brains[r].know);
+                }
+                events += 1;
+            }
+            assert!(events > 50, "{preset}: {events} events");
+        }
+        assert!(skipped > 100, "the skip was taken {skipped} times");
+    }
 }
