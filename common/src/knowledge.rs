@@ -183,6 +183,32 @@ impl Knowledge {
         changed
     }
 
+    /// [`Knowledge::merge`], noting the index of every robot and task record it replaced.
+    pub fn merge_noting(&mut self, other: &Knowledge, robots: &mut Vec<u32>, tasks: &mut Vec<u32>) {
+        for (k, (mine, theirs)) in self.robots.iter_mut().zip(&other.robots).enumerate() {
+            if theirs.stamp.newer_than(&mine.stamp) {
+                *mine = *theirs;
+                robots.push(k as u32);
+            }
+        }
+        for (i, (mine, theirs)) in self.tasks.iter_mut().zip(&other.tasks).enumerate() {
+            if theirs.stamp.newer_than(&mine.stamp) {
+                *mine = *theirs;
+                tasks.push(i as u32);
+            }
+        }
+    }
+
+    /// Copies `from`'s robot records at `robots` and task records at `tasks` (indices).
+    pub fn copy_records(&mut self, from: &Knowledge, robots: &[u32], tasks: &[u32]) {
+        for &k in robots {
+            self.robots[k as usize] = from.robots[k as usize];
+        }
+        for &i in tasks {
+            self.tasks[i as usize] = from.tasks[i as usize];
+        }
+    }
+
     /// Whether merging `other` into this knowledge would change nothing: no record of
     /// `other` is newer than the one held.
     pub fn covers(&self, other: &Knowledge) -> bool {

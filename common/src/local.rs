@@ -60,6 +60,18 @@ pub struct LocalEngine<'e> {
     pure: Vec<bool>,
     /// The next snapshot's name.
     next_snap: u64,
+    /// The current event's decider: where its knowledge may differ from its snapshot.
+    changed: Changed,
+}
+
+/// The record slots the deciding robot's knowledge may have changed in since the start of the
+/// event (its arrival, the merges of step 1, its own plan), when it held exactly its snapshot
+/// then (`exact`): step 3 then copies only those to a robot that still holds that snapshot.
+#[derive(Debug, Clone, Default)]
+struct Changed {
+    exact: bool,
+    robots: Vec<u32>,
+    tasks: Vec<u32>,
 }
 
 impl<'e> LocalEngine<'e> {
@@ -81,6 +93,7 @@ impl<'e> LocalEngine<'e> {
             snap: vec![0; env.robots as usize],
             pure: vec![true; env.robots as usize],
             next_snap: 1,
+            changed: Changed::default(),
         }
     }
 
@@ -93,9 +106,15 @@ impl<'e> LocalEngine<'e> {
         self.take_failures();
         let ev = next?;
         let r = ev.robot as usize;
+        self.changed.exact = self.pure[r];
+        self.changed.robots.clear();
+        self.changed.tasks.clear();
         self.brains[r].begin(env, &ev);
-        // Its arrival may have added a record.
+        // Its arrival may have added a record: the task's.
         self.pure[r] = false;
+        if let Some(a) = ev.task_arrival {
+            self.changed.tasks.push(a.task - 1);
+        }
         debug_assert_eq!(
             self.brains[r].state, self.world.robots[r],
             "robot {r} knows its own state"
@@ -117,9 +136,9 @@ impl<'e> LocalEngine<'e> {
                 debug_assert!(me.know.covers(&peer.know), "robot {r} covers robot {k}");
                 continue;
             }
-            if me.know.merge(&peer.know) > 0 {
-                self.pure[r] = false;
-            }
+            let changed = &mut self.changed;
+            me.know
+                .merge_noting(&peer.know, &mut changed.robots, &mut changed.tasks);
         }
         Some(ev)
     }
@@ -192,6 +211,7 @@ impl<'e> LocalEngine<'e> {
             snap: self.snap.clone(),
             pure: self.pure.clone(),
             next_snap: self.next_snap,
+            changed: self.changed.clone(),
         }
     }
 
@@ -200,14 +220,23 @@ impl<'e> LocalEngine<'e> {
         self.world.apply(self.env, ev.robot, action);
         // r's knowledge now is a new snapshot. Each robot in range gave r all it knew at the
         // start of the event and has not changed since, so after the merge it knows exactly
-        // what r knows.
+        // what r knows. One that holds exactly r's snapshot of the start of the event differs
+        // from r only where r changed since: those records are copied.
+        let base = self.snap[r];
+        self.changed.robots.push(r as u32);
         let x = self.next_snap;
         self.next_snap += 1;
         self.snap[r] = x;
         self.pure[r] = true;
         for &k in &self.in_range {
             let (me, peer) = pair_mut(&mut self.brains, r, k);
-            peer.know.merge(&me.know);
+            if self.changed.exact && self.pure[k] && self.snap[k] == base {
+                let changed = &self.changed;
+                peer.know
+                    .copy_records(&me.know, &changed.robots, &changed.tasks);
+            } else {
+                peer.know.merge(&me.know);
+            }
             debug_assert!(peer.know == me.know, "robot {k} knows what robot {r} knows");
             self.snap[k] = x;
             self.pure[k] = true;
@@ -256,8 +285,9 @@ mod tests {
     /// The merges `begin_event` skips change nothing: after it, the deciding robot's knowledge
     /// covers every robot's in range (what merging them all would give), on episodes with
     /// unlimited and short ranges, tasks released online and robots failing; and after the
-    /// event every robot in range knows exactly what the decider knows. A skip taken on a
-    /// stale snapshot fails the first check.
+    /// event every robot in range knows exactly what the decider knows, also those that got
+    /// only the records the decider changed. A skip taken on a stale snapshot fails the first
+    /// check; a changed record left out of the copy, the second.
     #[test]
     fn skipped_merges_would_change_nothing() {
         let mut skipped = 0;
