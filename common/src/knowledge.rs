@@ -167,36 +167,39 @@ impl Knowledge {
     /// Keeps, per robot and per task, the record with the larger stamp. Returns how many records
     /// changed. Merging is commutative and idempotent: a stamp names exactly one record.
     pub fn merge(&mut self, other: &Knowledge) -> usize {
-        let mut changed = 0;
-        for (mine, theirs) in self.robots.iter_mut().zip(&other.robots) {
-            if theirs.stamp.newer_than(&mine.stamp) {
-                *mine = *theirs;
-                changed += 1;
-            }
-        }
-        for (mine, theirs) in self.tasks.iter_mut().zip(&other.tasks) {
-            if theirs.stamp.newer_than(&mine.stamp) {
-                *mine = *theirs;
-                changed += 1;
-            }
-        }
-        changed
+        self.merge_each(other, |_| {}, |_| {})
     }
 
     /// [`Knowledge::merge`], noting the index of every robot and task record it replaced.
     pub fn merge_noting(&mut self, other: &Knowledge, robots: &mut Vec<u32>, tasks: &mut Vec<u32>) {
+        self.merge_each(other, |k| robots.push(k), |i| tasks.push(i));
+    }
+
+    /// The merge, calling `robot(k)` / `task(i - 1)` for each record replaced; returns how
+    /// many were.
+    #[inline]
+    fn merge_each(
+        &mut self,
+        other: &Knowledge,
+        mut robot: impl FnMut(u32),
+        mut task: impl FnMut(u32),
+    ) -> usize {
+        let mut changed = 0;
         for (k, (mine, theirs)) in self.robots.iter_mut().zip(&other.robots).enumerate() {
             if theirs.stamp.newer_than(&mine.stamp) {
                 *mine = *theirs;
-                robots.push(k as u32);
+                robot(k as u32);
+                changed += 1;
             }
         }
         for (i, (mine, theirs)) in self.tasks.iter_mut().zip(&other.tasks).enumerate() {
             if theirs.stamp.newer_than(&mine.stamp) {
                 *mine = *theirs;
-                tasks.push(i as u32);
+                task(i as u32);
+                changed += 1;
             }
         }
+        changed
     }
 
     /// Copies `from`'s robot records at `robots` and task records at `tasks` (indices).

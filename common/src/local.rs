@@ -50,14 +50,13 @@ pub struct LocalEngine<'e> {
     released: usize,
     /// How many of the world's failures every robot has been given.
     failed: usize,
-    /// Which robots are known to know the same, so that a merge that would change nothing is
-    /// skipped. A snapshot is the deciding robot's knowledge at the end of an event (with the
-    /// releases and failures since, which every robot receives alike); per robot, `snap[k]`
-    /// names one whose every record robot k holds, at least as new, and `pure[k]` says that k
-    /// holds exactly it. A robot that knows exactly the snapshot another robot's knowledge
-    /// contains adds nothing to it.
+    /// Which robots know the same, so that a merge that would change nothing is skipped. A
+    /// snapshot is the deciding robot's knowledge at the end of an event (with the releases
+    /// and failures since, which every robot receives alike); `snap[k]` names the one robot k
+    /// knows exactly (between events every robot that has not failed does; during an event
+    /// the decider knows its own and more), `u64::MAX` for a failed robot. A robot that knows
+    /// exactly the snapshot another robot's knowledge contains adds nothing to it.
     snap: Vec<u64>,
-    pure: Vec<bool>,
     /// The next snapshot's name.
     next_snap: u64,
     /// The current event's decider: where its knowledge may differ from its snapshot.
@@ -65,11 +64,10 @@ pub struct LocalEngine<'e> {
 }
 
 /// The record slots the deciding robot's knowledge may have changed in since the start of the
-/// event (its arrival, the merges of step 1, its own plan), when it held exactly its snapshot
-/// then (`exact`): step 3 then copies only those to a robot that still holds that snapshot.
+/// event (its arrival, the merges of step 1, its own plan): step 3 copies only those to a
+/// robot that holds the decider's snapshot.
 #[derive(Debug, Clone, Default)]
 struct Changed {
-    exact: bool,
     robots: Vec<u32>,
     tasks: Vec<u32>,
 }
@@ -91,7 +89,6 @@ impl<'e> LocalEngine<'e> {
             failed: 0,
             // Every robot starts with the same knowledge: snapshot 0.
             snap: vec![0; env.robots as usize],
-            pure: vec![true; env.robots as usize],
             next_snap: 1,
             changed: Changed::default(),
         }
@@ -106,12 +103,10 @@ impl<'e> LocalEngine<'e> {
         self.take_failures();
         let ev = next?;
         let r = ev.robot as usize;
-        self.changed.exact = self.pure[r];
         self.changed.robots.clear();
         self.changed.tasks.clear();
         self.brains[r].begin(env, &ev);
         // Its arrival may have added a record: the task's.
-        self.pure[r] = false;
         if let Some(a) = ev.task_arrival {
             self.changed.tasks.push(a.task - 1);
         }
@@ -131,7 +126,7 @@ impl<'e> LocalEngine<'e> {
         );
         for &k in &self.in_range {
             let (me, peer) = pair_mut(&mut self.brains, r, k);
-            if self.pure[k] && self.snap[k] == self.snap[r] {
+            if self.snap[k] == self.snap[r] {
                 // k knows exactly a snapshot that r's knowledge contains.
                 debug_assert!(me.know.covers(&peer.know), "robot {r} covers robot {k}");
                 continue;
@@ -168,9 +163,8 @@ impl<'e> LocalEngine<'e> {
                     brain.know.fail(f.robot, f.at, f.time);
                 }
             }
-            // The only robot without that record: it knows less than its snapshot now. (It
-            // never takes part in an event again.)
-            self.pure[f.robot as usize] = false;
+            // The only robot without that record: it knows no snapshot now. (It never takes
+            // part in an event again.)
             self.snap[f.robot as usize] = u64::MAX;
         }
         self.failed = failures.len();
@@ -209,7 +203,6 @@ impl<'e> LocalEngine<'e> {
             released: self.released,
             failed: self.failed,
             snap: self.snap.clone(),
-            pure: self.pure.clone(),
             next_snap: self.next_snap,
             changed: self.changed.clone(),
         }
@@ -227,10 +220,9 @@ impl<'e> LocalEngine<'e> {
         let x = self.next_snap;
         self.next_snap += 1;
         self.snap[r] = x;
-        self.pure[r] = true;
         for &k in &self.in_range {
             let (me, peer) = pair_mut(&mut self.brains, r, k);
-            if self.changed.exact && self.pure[k] && self.snap[k] == base {
+            if self.snap[k] == base {
                 let changed = &self.changed;
                 peer.know
                     .copy_records(&me.know, &changed.robots, &changed.tasks);
@@ -239,7 +231,6 @@ impl<'e> LocalEngine<'e> {
             }
             debug_assert!(peer.know == me.know, "robot {k} knows what robot {r} knows");
             self.snap[k] = x;
-            self.pure[k] = true;
         }
         self.decisions
             .push(Decision::new(ev.time, ev.robot, action));
@@ -321,7 +312,7 @@ mod tests {
                         "{preset} {tasks}x{robots}: event {events}, robot {r} lacks what robot \
                          {k} knows"
                     );
-                    skipped += usize::from(engine.pure[k] && engine.snap[k] == engine.snap[r]);
+                    skipped += usize::from(engine.snap[k] == engine.snap[r]);
                 }
                 engine.finish_event(&ev, &mut Quiet);
                 for &k in &engine.in_range {

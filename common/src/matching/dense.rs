@@ -339,7 +339,7 @@ struct Lanes<'a> {
 /// `relax_lanes` in AVX2 intrinsics: four f64 lanes per instruction, the same arithmetic
 /// (the same operations in the same order, each rounded as Rust rounds it: no fused
 /// multiply-add), the same comparisons and the same selects, so the same distances, rows and
-/// closest column as `relax_lanes` (checked by `the_avx2_relaxation_is_the_portable_one`;
+/// closest column as `relax_lanes` (checked by `the_relaxation_kernels_agree`;
 /// only the sign of a zero distance may differ, which no comparison sees).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
